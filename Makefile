@@ -1,0 +1,37 @@
+# The kit's two entry points: `make demo` (the main job) and `make test` (all tests).
+# Both create .venv from environment.txt when it is missing or older than the pins.
+
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+# nbgrader calls alembic through PATH, so the venv's bin goes first.
+RUN := PATH="$(CURDIR)/$(BIN):$$PATH" MPLBACKEND=Agg
+
+.PHONY: demo test test-fast test-slow bench venv clean
+
+venv: $(STAMP)
+
+$(STAMP): environment.txt pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade "pip>=24"
+	$(BIN)/python -m pip install --quiet -r environment.txt
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(RUN) $(BIN)/python -m flappy --method expert --env easy --episodes 50
+	$(RUN) $(BIN)/python -m flappy --method expert --env hard --episodes 50
+
+test: test-fast test-slow
+
+test-fast: $(STAMP)
+	$(RUN) $(BIN)/python -m pytest -m "not slow" -q
+
+test-slow: $(STAMP)
+	$(RUN) $(BIN)/python -m pytest -m slow -q
+
+bench: $(STAMP)
+	$(RUN) $(BIN)/python benchmarks/bench_env.py
+
+clean:
+	rm -rf $(VENV) results .pytest_cache

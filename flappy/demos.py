@@ -1,0 +1,154 @@
+"""Expert demonstrations: (state, chunk) pairs, one per step, cached on disk.
+
+``collect_demos(mode, n_episodes, seed)`` runs the expert on ``n_episodes`` fresh
+courses and records, at every step, the observation and the 20-step chunk the
+expert planned there. Results are cached under a key of the arguments and a
+fingerprint of the environment's and expert's source, so a notebook that is run
+again loads them instead of collecting them again, and a change to the physics
+can never serve stale demonstrations.
+
+The cache folder is ``$FLAPPY_CACHE_DIR``, else ``$XDG_CACHE_HOME/flappy``, else
+``~/.cache/flappy``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from flappy.env import ACTION_CHUNK, ENV_VERSION, MAX_STEPS, FlappyEnv
+from flappy.expert import Expert
+from flappy.layout import check_mode
+from flappy.rollout import episode_seeds
+
+DEMO_SALT = 1  # demonstration courses never coincide with evaluation courses
+
+
+@dataclass
+class Demos:
+    """Demonstrations: ``states (N, 4)``, ``actions (N, 20)`` float32, ``episode (N,)`` index."""
+
+    states: np.ndarray
+    actions: np.ndarray
+    episode: np.ndarray
+    mode: str
+    seed: int
+
+    def __post_init__(self):
+        n = len(self.states)
+        if self.states.shape != (n, 4) or self.actions.shape != (n, ACTION_CHUNK) or self.episode.shape != (n,):
+            raise ValueError(
+                f"inconsistent demonstrations: states {self.states.shape}, actions {self.actions.shape}, "
+                f"episode {self.episode.shape}"
+            )
+
+    def __len__(self) -> int:
+        return len(self.states)
+
+    @property
+    def n_episodes(self) -> int:
+        return int(self.episode.max()) + 1 if len(self.episode) else 0
+
+    @property
+    def episode_starts(self) -> np.ndarray:
+        """Index of the first sample of each episode, shape (n_episodes,)."""
+        return np.flatnonzero(np.r_[True, self.episode[1:] != self.episode[:-1]])
+
+    def tensors(self):
+        """``(states, actions)`` as float32 torch tensors."""
+        import torch
+
+        return torch.from_numpy(self.states), torch.from_numpy(self.actions)
+
+
+def _fingerprint() -> str:
+    """Short hash of the code that decides what a demonstration contains."""
+    digest = hashlib.sha256(str(ENV_VERSION).encode())
+    here = Path(__file__).parent
+    for name in ("env.py", "layout.py", "expert.py", "demos.py"):
+        digest.update((here / name).read_bytes())
+    return digest.hexdigest()[:12]
+
+
+def cache_dir() -> Path:
+    """The folder demonstrations are cached in (created on first use)."""
+    root = os.environ.get("FLAPPY_CACHE_DIR")
+    if root:
+        return Path(root)
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    return (Path(xdg) if xdg else Path.home() / ".cache") / "flappy"
+
+
+def collect_demos(
+    mode: str = "hard",
+    n_episodes: int = 100,
+    seed: int = 0,
+    rule: str = "random",
+    cache: bool = True,
+    progress: bool = True,
+) -> Demos:
+    """Demonstrations of ``n_episodes`` expert episodes; see the module docstring."""
+    check_mode(mode)
+    if n_episodes < 1:
+        raise ValueError(f"n_episodes must be at least 1, got {n_episodes}")
+    path = cache_dir() / f"demos-{mode}-{rule}-n{n_episodes}-seed{seed}-{_fingerprint()}.npz"
+    if cache and path.exists():
+        try:
+            with np.load(path) as data:
+                return Demos(data["states"], data["actions"], data["episode"], mode, seed)
+        except Exception as error:  # a damaged cache file is recollected, not trusted
+            warnings.warn(f"ignoring unreadable demo cache {path.name} ({error}); collecting again")
+    demos = _collect(mode, n_episodes, seed, rule, progress)
+    if cache:
+        _save_atomically(path, demos)
+    return demos
+
+
+def _collect(mode: str, n_episodes: int, seed: int, rule: str, progress: bool) -> Demos:
+    from tqdm.auto import tqdm
+
+    expert = Expert(seed=seed, rule=rule)
+    states, actions, episode = [], [], []
+    envs = [FlappyEnv(mode) for _ in range(n_episodes)]
+    obs = [env.reset(seed=s)[0] for env, s in zip(envs, episode_seeds(seed, n_episodes, salt=DEMO_SALT))]
+    live = list(range(n_episodes))
+    bar = tqdm(total=MAX_STEPS, desc=f"demos {mode}", unit="step", disable=not progress, leave=False)
+    while live:
+        chunks = expert.plan_batch([envs[i] for i in live])
+        still = []
+        for row, i in enumerate(live):
+            states.append(obs[i])
+            actions.append(chunks[row])
+            episode.append(i)
+            obs[i], _, terminated, truncated, _ = envs[i].advance(float(chunks[row, 0]))
+            if not (terminated or truncated):
+                still.append(i)
+        live = still
+        bar.update(1)
+    bar.close()
+    order = np.argsort(np.array(episode), kind="stable")
+    return Demos(
+        states=np.array(states, dtype=np.float32)[order],
+        actions=np.array(actions, dtype=np.float32)[order],
+        episode=np.array(episode, dtype=np.int64)[order],
+        mode=mode,
+        seed=seed,
+    )
+
+
+def _save_atomically(path: Path, demos: Demos) -> None:
+    """Write to a temporary file beside ``path`` and rename it, so no reader sees half a file."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp.npz")
+        with os.fdopen(fd, "wb") as handle:
+            np.savez(handle, states=demos.states, actions=demos.actions, episode=demos.episode)
+        os.replace(tmp, path)
+    except OSError as error:  # a read-only cache still leaves the caller its demonstrations
+        warnings.warn(f"could not cache demonstrations in {path.parent} ({error})")

@@ -1,0 +1,108 @@
+"""The expert: a planner that reads the environment's pipe layout directly.
+
+For every pipe the expert picks one gap to fly through (a single pipe has only
+one). It holds its height until the pipe is near, then glides to the chosen gap
+along a smooth ramp of bounded slope. A chunk is that reference path sampled at
+the bird's next ``ACTION_CHUNK`` positions.
+
+* ``Expert(seed)`` picks the upper or the lower gap of each double pipe 50/50 and
+  commits to it for that pipe: the demonstrations are **bimodal** at double pipes.
+* ``Expert(seed, rule="upper")`` (or ``"lower"``) always picks the same gap: the
+  deterministic expert for DAgger-style problems.
+
+Its choices are drawn from ``(seed, layout key)`` alone, so they do not depend on
+the order in which episodes are planned.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from flappy.env import ACTION_CHUNK, BIRD_RADIUS, BIRD_Y0, DT, SPEED, FlappyEnv
+from flappy.layout import Layout
+
+# The expert starts its move toward a double pipe's gap only when the pipe is this
+# close (in course units; 0.01 per step): before that the state cannot tell which
+# gap it will take.
+DOUBLE_COMMIT_DISTANCE = 0.42
+# ... and ends the ramp this far before the pipe, so the bird settles in the gap.
+RAMP_END_DISTANCE = 0.12
+RULES = ("random", "upper", "lower")
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """Per-pipe ramps of one layout: arrays of shape (N_PIPES,)."""
+
+    edges: np.ndarray  # x beyond which the pipe is cleared
+    start: np.ndarray
+    end: np.ndarray
+    previous: np.ndarray
+    target: np.ndarray
+
+
+class Expert:
+    """Privileged planner; ``plan(env) -> (20,)`` and ``plan_batch(envs) -> (B, 20)`` float32."""
+
+    def __init__(self, seed: int = 0, rule: str = "random"):
+        if rule not in RULES:
+            raise ValueError(f"unknown expert rule {rule!r}: use one of {', '.join(map(repr, RULES))}")
+        self.seed = int(seed)
+        self.rule = rule
+        self._plans: dict[int, _Plan] = {}
+        self._offsets = SPEED * DT * np.arange(1, ACTION_CHUNK + 1)
+
+    def __repr__(self) -> str:
+        return f"Expert(seed={self.seed}, rule={self.rule!r})"
+
+    def choices(self, layout: Layout) -> np.ndarray:
+        """Index of the gap taken at each pipe, shape (N_PIPES,): 0 = gap 1 (upper), 1 = gap 2."""
+        if self.rule == "upper":
+            coins = np.zeros(len(layout.pipes), dtype=np.int64)
+        elif self.rule == "lower":
+            coins = np.ones(len(layout.pipes), dtype=np.int64)
+        else:
+            coins = np.random.default_rng([self.seed, layout.key]).integers(0, 2, len(layout.pipes))
+        return np.array([c if p.is_double else 0 for c, p in zip(coins, layout.pipes)])
+
+    def _plan_for(self, layout: Layout) -> _Plan:
+        plan = self._plans.get(layout.key)
+        if plan is not None:
+            return plan
+        if len(self._plans) > 4096:
+            self._plans.clear()
+        choices = self.choices(layout)
+        target = np.array([p.gaps[c] for p, c in zip(layout.pipes, choices)])
+        previous = np.concatenate([[BIRD_Y0], target[:-1]])
+        lefts = np.array([p.left for p in layout.pipes])
+        edges = np.array([p.right for p in layout.pipes]) + BIRD_RADIUS
+        cleared = np.concatenate([[0.0], edges[:-1]])
+        double = np.array([p.is_double for p in layout.pipes])
+        # Single pipes: glide from the moment the previous pipe is cleared.
+        start = np.where(double, lefts - DOUBLE_COMMIT_DISTANCE, cleared)
+        end = lefts - RAMP_END_DISTANCE
+        plan = _Plan(edges=edges, start=start, end=end, previous=previous, target=target)
+        self._plans[layout.key] = plan
+        return plan
+
+    def reference(self, layout: Layout, xs: np.ndarray) -> np.ndarray:
+        """Target heights the expert wants at bird positions ``xs`` (k,) -> (k,)."""
+        plan = self._plan_for(layout)
+        j = np.minimum(np.searchsorted(plan.edges, xs), len(plan.edges) - 1)
+        f = np.clip((xs - plan.start[j]) / (plan.end[j] - plan.start[j]), 0.0, 1.0)
+        smooth = f * f * (3.0 - 2.0 * f)
+        return plan.previous[j] + smooth * (plan.target[j] - plan.previous[j])
+
+    def plan(self, env: FlappyEnv) -> np.ndarray:
+        """The next ``ACTION_CHUNK`` target heights for ``env``, shape (20,) float32."""
+        env = env.unwrapped
+        if env.layout is None:
+            raise RuntimeError("the expert plans for a running episode: call env.reset() first")
+        x, _ = env.bird_position
+        return self.reference(env.layout, x + self._offsets).astype(np.float32)
+
+    def plan_batch(self, envs) -> np.ndarray:
+        """Chunks for several environments, shape (B, 20) float32."""
+        return np.stack([self.plan(env) for env in envs]) if envs else np.zeros((0, ACTION_CHUNK), np.float32)

@@ -1,0 +1,237 @@
+"""Running policies: batched evaluation in lock-step, and single recorded rollouts.
+
+A *policy* maps states ``(B, 4)`` to chunks of target heights ``(B, 20)``:
+
+* a ``torch.nn.Module`` gets a float32 tensor on its own device (called under
+  ``torch.no_grad()``);
+* any other callable gets a float32 numpy array;
+* an :class:`~flappy.expert.Expert` is given the environments themselves.
+
+It may return numpy or torch, any float dtype. Each chunk's first ``EXECUTE_STEPS``
+targets are executed before the policy is asked again (receding horizon).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from flappy.env import ACTION_CHUNK, ACTION_TOLERANCE, EXECUTE_STEPS, MAX_STEPS, FlappyEnv
+from flappy.expert import Expert
+from flappy.layout import check_mode
+
+EVAL_SALT = 2  # evaluation episodes are drawn apart from demonstration episodes
+DEFAULT_EVAL_SEED = 0
+
+
+def episode_seeds(seed: int, n_episodes: int, salt: int = EVAL_SALT) -> list[int]:
+    """Reset seeds of ``n_episodes`` episodes; the same ``seed`` gives the same courses."""
+    return [int(np.random.SeedSequence([salt, int(seed), i]).generate_state(1)[0]) for i in range(n_episodes)]
+
+
+@dataclass
+class EvalResult:
+    """Outcome of :func:`evaluate`: per-episode lengths ``(n,)`` and crash causes."""
+
+    mode: str
+    seed: int
+    lengths: np.ndarray
+    crashes: list = field(default_factory=list)
+    pipes_passed: np.ndarray | None = None
+
+    @property
+    def mean(self) -> float:
+        return float(np.mean(self.lengths))
+
+    @property
+    def std(self) -> float:
+        return float(np.std(self.lengths))
+
+    @property
+    def crash_counts(self) -> Counter:
+        """How many episodes ended on each cause ('floor', 'pipe', 'divider', ...; None = survived)."""
+        return Counter(self.crashes)
+
+    def summary(self) -> str:
+        causes = ", ".join(f"{k}: {v}" for k, v in sorted(self.crash_counts.items(), key=str) if k is not None)
+        return f"{self.mean:.1f} ± {self.std:.1f} over {len(self.lengths)} episodes" + (
+            f" (crashes: {causes})" if causes else ""
+        )
+
+
+def chunk_function(policy) -> Callable:
+    """Wrap ``policy`` as ``f(states (B, 4) float32 numpy, envs) -> (B, 20) float32 numpy``."""
+    if isinstance(policy, Expert):
+        return lambda states, envs: policy.plan_batch(envs)
+    if not callable(policy):
+        raise TypeError(
+            f"the policy must be callable (states (B, 4) -> chunks (B, 20)), got {type(policy).__name__}"
+        )
+    import torch
+
+    if isinstance(policy, torch.nn.Module):
+        try:
+            device = next(policy.parameters()).device
+        except StopIteration:
+            device = torch.device("cpu")
+
+        def call_module(states, envs):
+            with torch.no_grad():
+                return check_chunks(policy(torch.from_numpy(states).to(device)), len(states))
+
+        return call_module
+    return lambda states, envs: check_chunks(policy(states), len(states))
+
+
+def check_chunks(chunks, batch: int) -> np.ndarray:
+    """The policy's output as a float32 array (B, 20), or a ValueError that says what is wrong."""
+    if hasattr(chunks, "detach"):
+        chunks = chunks.detach().cpu().numpy()
+    chunks = np.asarray(chunks)
+    if chunks.dtype.kind != "f":
+        raise ValueError(
+            f"the policy returned dtype {chunks.dtype}; it must return floating-point target heights "
+            "(float32 is best)"
+        )
+    if chunks.shape != (batch, ACTION_CHUNK):
+        raise ValueError(
+            f"the policy returned shape {tuple(chunks.shape)} for {batch} states; it must return "
+            f"({batch}, {ACTION_CHUNK}): one chunk of ACTION_CHUNK = {ACTION_CHUNK} target heights per state"
+        )
+    if not np.all(np.isfinite(chunks)):
+        raise ValueError("the policy returned NaN or infinite target heights")
+    lo, hi = float(chunks.min(initial=0.0)), float(chunks.max(initial=1.0))
+    if lo < -ACTION_TOLERANCE or hi > 1.0 + ACTION_TOLERANCE:
+        raise ValueError(
+            f"the policy returned target heights in [{lo:.3g}, {hi:.3g}], outside [0, 1]: "
+            "clamp the chunk, e.g. x.clamp(0, 1)"
+        )
+    return np.clip(chunks, 0.0, 1.0).astype(np.float32, copy=False)
+
+
+def _torch_seeded(seed: int):
+    """A context in which torch's global RNG is seeded, restored afterwards."""
+    import torch
+
+    class _Seeded:
+        def __enter__(self):
+            self._fork = torch.random.fork_rng(devices=[])
+            self._fork.__enter__()
+            torch.manual_seed(seed)
+
+        def __exit__(self, *exc):
+            return self._fork.__exit__(*exc)
+
+    return _Seeded()
+
+
+def evaluate(
+    policy,
+    mode: str = "hard",
+    n_episodes: int = 50,
+    seed: int = DEFAULT_EVAL_SEED,
+    progress: bool = True,
+    execute_steps: int = EXECUTE_STEPS,
+) -> EvalResult:
+    """Run ``n_episodes`` episodes in lock-step, querying ``policy`` once for all live ones.
+
+    The same ``seed`` gives the same courses (and the same torch random numbers), so
+    two policies evaluated with one seed are compared on identical episodes.
+    """
+    check_mode(mode)
+    if n_episodes < 1:
+        raise ValueError(f"n_episodes must be at least 1, got {n_episodes}")
+    if not 1 <= execute_steps <= ACTION_CHUNK:
+        raise ValueError(f"execute_steps must lie in [1, {ACTION_CHUNK}], got {execute_steps}")
+    act = chunk_function(policy)
+    envs = [FlappyEnv(mode) for _ in range(n_episodes)]
+    obs = np.stack([env.reset(seed=s)[0] for env, s in zip(envs, episode_seeds(seed, n_episodes))])
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=MAX_STEPS, desc=f"evaluate {mode}", unit="step", disable=not progress, leave=False)
+    live = list(range(n_episodes))
+    with _torch_seeded(seed):
+        while live:
+            chunks = act(obs[live], [envs[i] for i in live])
+            for k in range(execute_steps):
+                still = []
+                for row, i in enumerate(live):
+                    obs[i], _, terminated, truncated, _ = envs[i].advance(float(chunks[row, k]))
+                    if not (terminated or truncated):
+                        still.append(i)
+                if len(still) < len(live):
+                    alive = set(still)
+                    keep = [row for row, i in enumerate(live) if i in alive]
+                    chunks = chunks[keep]
+                    live = still
+                bar.update(1)
+                bar.set_postfix(alive=len(live), refresh=False)
+                if not live:
+                    break
+    bar.close()
+    return EvalResult(
+        mode=mode,
+        seed=int(seed),
+        lengths=np.array([env.steps for env in envs]),
+        crashes=[env.crash for env in envs],
+        pipes_passed=np.array([env.pipes_passed for env in envs]),
+    )
+
+
+@dataclass
+class Rollout:
+    """One recorded episode: frames ``(T, H, W, 3)``, states ``(T, 4)``, the plan in force each step."""
+
+    frames: list
+    states: np.ndarray
+    plans: np.ndarray  # (T, 20): the chunk being executed at each step
+    length: int
+    crash: str | None
+    layout: object
+
+    def animate(self, every: int = 2, title: str | None = None, last: int | None = None):
+        """Notebook animation of the rollout; ``last`` keeps only the final frames."""
+        from flappy.render import animate
+
+        frames = self.frames if last is None else self.frames[-last:]
+        return animate(frames, every=every, title=title)
+
+
+def record_rollout(
+    policy,
+    mode: str = "hard",
+    seed: int = DEFAULT_EVAL_SEED,
+    episode: int = 0,
+    max_steps: int = MAX_STEPS,
+    render: bool = True,
+) -> Rollout:
+    """Run episode ``episode`` of :func:`evaluate`'s seed ``seed`` alone, keeping frames and plans."""
+    check_mode(mode)
+    act = chunk_function(policy)
+    env = FlappyEnv(mode)
+    obs, _ = env.reset(seed=episode_seeds(seed, episode + 1)[episode])
+    states, plans, frames = [], [], []
+    with _torch_seeded(seed):
+        while not env.done and env.steps < max_steps:
+            chunk = act(obs[None, :], [env])[0]
+            for k in range(EXECUTE_STEPS):
+                states.append(obs.copy())
+                plans.append(chunk)
+                if render:
+                    frames.append(env.render_frame(plan=chunk[k:]))
+                obs, _, terminated, truncated, _ = env.advance(float(chunk[k]))
+                if terminated or truncated or env.steps >= max_steps:
+                    break
+    if render:
+        frames.append(env.render_frame())
+    return Rollout(
+        frames=frames,
+        states=np.array(states, dtype=np.float32),
+        plans=np.array(plans, dtype=np.float32),
+        length=env.steps,
+        crash=env.crash,
+        layout=env.layout,
+    )

@@ -1,0 +1,51 @@
+import numpy as np
+import pytest
+
+from flappy import demos as demos_module
+from flappy.demos import cache_dir, collect_demos
+
+
+def test_shapes_dtypes_and_episode_boundaries():
+    d = collect_demos("hard", n_episodes=3, seed=0, progress=False)
+    assert d.states.dtype == np.float32 and d.actions.dtype == np.float32
+    assert d.states.shape == (len(d), 4) and d.actions.shape == (len(d), 20)
+    assert d.n_episodes == 3 and len(d) == 3000  # the expert survives every step
+    np.testing.assert_array_equal(d.episode_starts, [0, 1000, 2000])
+    assert np.all((d.actions >= 0) & (d.actions <= 1))
+
+
+def test_demos_are_bimodal_at_double_pipes_in_hard_mode_only():
+    hard = collect_demos("hard", n_episodes=10, seed=0, progress=False)
+    at_double = (hard.states[:, 1] != hard.states[:, 2]) & (hard.states[:, 0] < 0.2)
+    offset = hard.actions[at_double, -1] - (hard.states[at_double, 1] + hard.states[at_double, 2]) / 2
+    assert (offset > 0.1).mean() > 0.3 and (offset < -0.1).mean() > 0.3
+    easy = collect_demos("easy", n_episodes=3, seed=0, progress=False)
+    assert np.all(easy.states[:, 1] == easy.states[:, 2])
+
+
+def test_second_call_loads_from_the_cache(monkeypatch):
+    first = collect_demos("easy", n_episodes=2, seed=11, progress=False)
+    monkeypatch.setattr(demos_module, "_collect", lambda *a: pytest.fail("collected again"))
+    second = collect_demos("easy", n_episodes=2, seed=11, progress=False)
+    np.testing.assert_array_equal(first.actions, second.actions)
+    assert not list(cache_dir().glob("*.tmp*"))
+
+
+def test_a_damaged_cache_file_is_collected_again():
+    collect_demos("easy", n_episodes=1, seed=12, progress=False)
+    (path,) = cache_dir().glob("demos-easy-random-n1-seed12-*.npz")
+    path.write_bytes(b"not a zip file")
+    with pytest.warns(UserWarning, match="unreadable demo cache"):
+        d = collect_demos("easy", n_episodes=1, seed=12, progress=False)
+    assert len(d) == 1000
+    assert collect_demos("easy", n_episodes=1, seed=12, progress=False).states.shape == (1000, 4)
+
+
+def test_different_seeds_differ_and_bad_arguments_fail():
+    a = collect_demos("hard", n_episodes=1, seed=0, progress=False, cache=False)
+    b = collect_demos("hard", n_episodes=1, seed=1, progress=False, cache=False)
+    assert not np.array_equal(a.states, b.states)
+    with pytest.raises(ValueError, match="unknown mode"):
+        collect_demos("medium", 1)
+    with pytest.raises(ValueError, match="n_episodes"):
+        collect_demos("easy", 0)
