@@ -31,7 +31,7 @@ test-slow: $(STAMP)
 	$(RUN) $(BIN)/python -m pytest -m slow -q
 
 bench: $(STAMP)
-	$(RUN) $(BIN)/python benchmarks/bench_env.py
+	$(RUN) $(BIN)/python -m benchmarks.bench_env
 
 clean:
 	rm -rf $(VENV) results .pytest_cache

@@ -1,0 +1,80 @@
+"""Speed of the environment and of batched evaluation.
+
+    python -m benchmarks.bench_env [--repeats 5]
+
+Writes its figures (medians of ``--repeats`` runs) into the "Environment" section of
+benchmarks/RESULTS.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+import torch
+
+from benchmarks.results import machine_line, write_section
+from flappy import Expert, FlappyEnv, evaluate
+
+
+def env_steps_per_second(steps: int = 20000) -> float:
+    env = FlappyEnv("hard")
+    env.reset(seed=0)
+    expert = Expert(0)
+    plan = expert.plan(env)
+    start = time.perf_counter()
+    for i in range(steps):
+        if i % 10 == 0:
+            plan = expert.plan(env)
+        _, _, terminated, truncated, _ = env.step(plan[i % 10])
+        if terminated or truncated:
+            env.reset()
+    return steps / (time.perf_counter() - start)
+
+
+class DummyTorchPolicy(torch.nn.Module):
+    """A small MLP shaped like the BC policy, steered to the upper gap so episodes run long."""
+
+    def __init__(self):
+        super().__init__()
+        self.net = torch.nn.Sequential(torch.nn.Linear(4, 256), torch.nn.ReLU(), torch.nn.Linear(256, 20))
+
+    def forward(self, states):
+        return (states[:, 1:2] + 0.0 * self.net(states)).expand(-1, 20)
+
+
+def timed(fn) -> float:
+    start = time.perf_counter()
+    fn()
+    return time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--repeats", type=int, default=5)
+    args = parser.parse_args()
+    rates = [env_steps_per_second() for _ in range(args.repeats)]
+    expert_times = [timed(lambda: evaluate(Expert(0), "hard", 50, progress=False)) for _ in range(args.repeats)]
+    dummy = DummyTorchPolicy()
+    dummy_times = [timed(lambda: evaluate(dummy, "hard", 50, progress=False)) for _ in range(args.repeats)]
+    med = statistics.median
+    rows = [
+        "| measure | median | runs |",
+        "|---|---|---|",
+        f"| one env, steps per second (expert re-planning every 10 steps) | {med(rates):,.0f} | "
+        + ", ".join(f"{r:,.0f}" for r in rates) + " |",
+        f"| `evaluate`, 50 hard episodes, expert (target ≤ 2 s) | {med(expert_times):.2f} s | "
+        + ", ".join(f"{t:.2f}" for t in expert_times) + " |",
+        f"| `evaluate`, 50 hard episodes, dummy torch MLP | {med(dummy_times):.2f} s | "
+        + ", ".join(f"{t:.2f}" for t in dummy_times) + " |",
+    ]
+    body = "\n".join([machine_line(), "", "Command: `make bench` (`python -m benchmarks.bench_env`).", "", *rows])
+    write_section("Environment", body)
+    print(body)
+
+
+if __name__ == "__main__":
+    np.seterr(all="raise")
+    main()

@@ -1,0 +1,34 @@
+"""Shared by the benchmarks: one RESULTS.md, one section per benchmark, rewritten in place."""
+
+from __future__ import annotations
+
+import os
+import platform
+import re
+import tempfile
+from datetime import date
+from pathlib import Path
+
+RESULTS = Path(__file__).with_name("RESULTS.md")
+HEADER = "# Benchmark results\n\nMedians of repeated runs; the machines are shared, so compare ratios more than seconds.\n"
+
+
+def machine_line() -> str:
+    import torch
+
+    return (
+        f"Measured {date.today().isoformat()} on {os.cpu_count()} CPU cores, Python {platform.python_version()}, "
+        f"torch {torch.__version__} ({torch.get_num_threads()} threads)."
+    )
+
+
+def write_section(title: str, body: str) -> None:
+    """Replace (or append) the ``## title`` section of RESULTS.md, atomically."""
+    text = RESULTS.read_text() if RESULTS.exists() else HEADER
+    block = f"## {title}\n\n{body.strip()}\n"
+    pattern = re.compile(rf"^## {re.escape(title)}\n.*?(?=^## |\Z)", re.S | re.M)
+    text = pattern.sub(lambda m: block + "\n", text) if pattern.search(text) else text.rstrip() + "\n\n" + block
+    fd, tmp = tempfile.mkstemp(dir=RESULTS.parent, suffix=".tmp")
+    with os.fdopen(fd, "w") as handle:
+        handle.write(text.rstrip() + "\n")
+    os.replace(tmp, RESULTS)
