@@ -1,7 +1,12 @@
 """Command line: run a method on a mode, print mean ± std, write ``results/<method>_<env>.txt``.
 
     python -m flappy --method expert --env hard --episodes 50
-    python -m flappy --method expert --env easy --json
+    python -m flappy --method bc --env hard
+    python -m flappy --method bc_flow --env hard --notebook my_p2.ipynb --json
+
+``bc`` and ``bc_flow`` collect demonstrations, train and evaluate. Their blanks come
+from the reference solution in ``source/hw1`` unless ``--notebook`` names a
+completed notebook (P1 for ``bc``, P2 for ``bc_flow``).
 
 With ``--json`` the last line printed is one JSON object with the keys
 ``method, env, episodes, seed, mean, std, lengths``.
@@ -18,7 +23,7 @@ from pathlib import Path
 
 from flappy.layout import MODES
 
-METHODS = ("expert",)
+METHODS = ("expert", "bc", "bc_flow")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -26,7 +31,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--method", choices=METHODS, default="expert", help="which policy to run")
     parser.add_argument("--env", choices=MODES, default="hard", help="course mode")
     parser.add_argument("--episodes", type=_positive, default=50, help="evaluation episodes (default 50)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the evaluation courses and of the policy")
+    parser.add_argument("--seed", type=int, default=0, help="seed of training (and of the expert's choices)")
+    parser.add_argument("--eval-seed", type=int, default=0, help="seed of the evaluation courses")
+    parser.add_argument("--notebook", type=Path, help="take the blanks from this completed notebook")
+    parser.add_argument("--num-steps", type=_positive, default=20, help="Euler steps of bc_flow sampling")
     parser.add_argument("--results-dir", type=Path, default=Path("results"), help="where the results file goes")
     parser.add_argument("--json", action="store_true", help="end with one line of JSON")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -41,9 +49,24 @@ def _positive(text: str) -> int:
 
 
 def make_policy(args):
+    """The policy the method names, trained where it needs training."""
+    from flappy import recipes
     from flappy.expert import Expert
+    from flappy.notebook_loader import load_notebook
 
-    return Expert(seed=args.seed)
+    if args.method == "expert":
+        return Expert(seed=args.seed)
+    default = recipes.P1_NOTEBOOK if args.method == "bc" else recipes.P2_NOTEBOOK
+    defs = load_notebook(args.notebook or recipes.reference_notebook(default))
+    progress = not args.quiet
+    if args.method == "bc":
+        policy, result = recipes.train_bc(defs, args.env, args.seed, progress=progress)
+    else:
+        policy, result = recipes.train_flow(defs, args.env, args.seed, progress=progress)
+        policy.schedule.num_steps = args.num_steps
+    print(f"trained {args.method} on {args.env} in {result.seconds:.0f} s, final loss "
+          f"{sum(result.losses[-50:]) / len(result.losses[-50:]):.4f}")
+    return policy
 
 
 def write_atomically(path: Path, text: str) -> None:
@@ -61,10 +84,39 @@ def write_atomically(path: Path, text: str) -> None:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    if args.notebook and args.method == "expert":
+        print("error: --notebook applies to bc and bc_flow, not to the expert", file=sys.stderr)
+        return 2
+    try:
+        return run(args)
+    except Exception as error:
+        message = explain(error, args)
+        if message is None:
+            raise
+        print(f"error: {message}", file=sys.stderr)
+        return 1
+
+
+def explain(error: BaseException, args) -> str | None:
+    """A one-line account of an error caused by the notebook or the input, or None for a bug in the kit."""
+    from flappy.notebook_loader import NotebookError, unfilled_blank
+
+    blank = unfilled_blank(error)
+    where = args.notebook or "the reference notebook"
+    if blank:
+        return f"{blank} is not filled in yet (it raises NotImplementedError) in {where}: complete it and rerun"
+    if isinstance(error, (NotebookError, FileNotFoundError)):
+        return str(error)
+    if isinstance(error, (ValueError, TypeError, AttributeError, FloatingPointError)) and args.notebook:
+        return f"{type(error).__name__} from the code of {where}: {error}"
+    return None
+
+
+def run(args) -> int:
     from flappy.rollout import evaluate
 
     policy = make_policy(args)
-    result = evaluate(policy, args.env, n_episodes=args.episodes, seed=args.seed, progress=not args.quiet)
+    result = evaluate(policy, args.env, n_episodes=args.episodes, seed=args.eval_seed, progress=not args.quiet)
     line = f"{args.method} on {args.env}: {result.summary()}"
     print(line)
     record = {

@@ -26,9 +26,10 @@ from flappy.layout import Layout
 # The expert starts its move toward a double pipe's gap only when the pipe is this
 # close (in course units; 0.01 per step): before that the state cannot tell which
 # gap it will take.
-DOUBLE_COMMIT_DISTANCE = 0.42
+DOUBLE_COMMIT_DISTANCE = 0.395
 # ... and ends the ramp this far before the pipe, so the bird settles in the gap.
 RAMP_END_DISTANCE = 0.12
+COMMIT_JUMP = 0.5  # fraction of the way to the gap the target moves at once
 RULES = ("random", "upper", "lower")
 
 
@@ -92,8 +93,10 @@ class Expert:
         plan = self._plan_for(layout)
         j = np.minimum(np.searchsorted(plan.edges, xs), len(plan.edges) - 1)
         f = np.clip((xs - plan.start[j]) / (plan.end[j] - plan.start[j]), 0.0, 1.0)
-        smooth = f * f * (3.0 - 2.0 * f)
-        return plan.previous[j] + smooth * (plan.target[j] - plan.previous[j])
+        # At the commitment the target jumps part of the way, then eases into the gap:
+        # the bird leaves at full thrust, so a few steps later its height shows the choice.
+        eased = np.where(f > 0.0, COMMIT_JUMP + (1.0 - COMMIT_JUMP) * f * (2.0 - f), 0.0)
+        return plan.previous[j] + eased * (plan.target[j] - plan.previous[j])
 
     def plan(self, env: FlappyEnv) -> np.ndarray:
         """The next ``ACTION_CHUNK`` target heights for ``env``, shape (20,) float32."""

@@ -18,7 +18,9 @@ MODES = ("easy", "hard")
 
 PIPE_WIDTH = 0.12
 PIPE_SPACING = 1.0  # mean distance between the leading edges of two pipes
-PIPE_SPACING_JITTER = 0.05
+# Pipes stand a whole number of policy queries apart (a query every 10 steps = 0.1
+# units), so the expert commits to a gap right where a policy is asked for a new chunk.
+PIPE_SPACING_CHOICES = (0.9, 1.0, 1.1)
 FIRST_PIPE_X = 1.0
 N_PIPES = 14  # enough for MAX_STEPS steps plus the planning horizon
 
@@ -32,7 +34,7 @@ EASY_MAX_CHANGE = 0.25
 HARD_SINGLE_RANGE = (0.35, 0.65)
 HARD_SINGLE_NEAR_MID = 0.10  # a single pipe after a double stays this close to the double's midpoint
 HARD_DOUBLE_MID_RANGE = (0.33, 0.67)
-HARD_DOUBLE_NEAR_PREV = 0.06  # a double pipe is centred this close to the previous single gap
+HARD_DOUBLE_NEAR_PREV = 0.02  # a double pipe is centred this close to the previous single gap
 
 
 @dataclass(frozen=True)
@@ -137,5 +139,5 @@ def generate_layout(mode: str, key: int) -> Layout:
             gaps = (mid + DOUBLE_GAP_OFFSET, mid - DOUBLE_GAP_OFFSET)
             previous = mid
         pipes.append(Pipe(left=round(left, 6), gaps=tuple(round(g, 6) for g in gaps)))
-        left += PIPE_SPACING + rng.uniform(-PIPE_SPACING_JITTER, PIPE_SPACING_JITTER)
+        left += PIPE_SPACING_CHOICES[int(rng.integers(len(PIPE_SPACING_CHOICES)))]
     return Layout(mode=mode, key=int(key), pipes=tuple(pipes))

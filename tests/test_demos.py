@@ -15,10 +15,12 @@ def test_shapes_dtypes_and_episode_boundaries():
 
 
 def test_demos_are_bimodal_at_double_pipes_in_hard_mode_only():
-    hard = collect_demos("hard", n_episodes=10, seed=0, progress=False)
-    at_double = (hard.states[:, 1] != hard.states[:, 2]) & (hard.states[:, 0] < 0.2)
-    offset = hard.actions[at_double, -1] - (hard.states[at_double, 1] + hard.states[at_double, 2]) / 2
+    hard = collect_demos("hard", n_episodes=20, seed=0, progress=False)
+    s = hard.states
+    at_double = (s[:, 1] != s[:, 2]) & (s[:, 0] > 0.05) & (s[:, 0] < 0.2)
+    offset = hard.actions[at_double, 0] - (s[at_double, 1] + s[at_double, 2]) / 2
     assert (offset > 0.1).mean() > 0.3 and (offset < -0.1).mean() > 0.3
+    assert np.all(np.abs(offset) > 0.1)  # nobody aims at the divider
     easy = collect_demos("easy", n_episodes=3, seed=0, progress=False)
     assert np.all(easy.states[:, 1] == easy.states[:, 2])
 

@@ -76,7 +76,7 @@ def test_hard_alternates_single_and_double_and_midpoint_is_on_the_divider():
             # the approach height (the previous gap) is no hint: it is close to the midpoint
     for prev, pipe in zip(layout.pipes, layout.pipes[1:]):
         if pipe.is_double:
-            assert abs(pipe.midpoint - prev.gaps[0]) <= 0.06 + 1e-9
+            assert abs(pipe.midpoint - prev.gaps[0]) <= 0.02 + 1e-9
 
 
 def test_crash_causes_are_reported():

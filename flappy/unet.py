@@ -1,0 +1,192 @@
+"""The velocity network: a small 1D temporal U-Net (after Chi et al.'s Diffusion Policy).
+
+The 20 target heights of a chunk form a 1-channel signal over 20 time steps. The
+U-Net convolves along that axis, halves it twice (20 -> 10 -> 5) and comes back up
+with skip connections, and every residual block is told the flow time ``tau`` and
+the state through FiLM (a per-channel scale and shift).
+
+``TemporalNoisePredictor(x (B, 20), state (B, 4), t (B,)) -> (B, 20)`` wraps it
+with the shapes the course uses. Students are given this file; they do not edit it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+
+class SinusoidalPosEmb(nn.Module):
+    """Sinusoidal features of a float time ``(B,) -> (B, dim)``.
+
+    Diffusion Policy's version was made for integer steps 0..99; flow time lives in
+    [0, 1], so it is scaled by ``scale`` first or the features would barely move.
+    """
+
+    def __init__(self, dim: int, scale: float = 100.0):
+        super().__init__()
+        half = dim // 2
+        self.scale = scale
+        self.register_buffer("freqs", torch.exp(-math.log(10000.0) * torch.arange(half) / (half - 1)), persistent=False)
+
+    def forward(self, t: torch.Tensor) -> torch.Tensor:
+        angles = (self.scale * t)[:, None] * self.freqs[None, :]
+        return torch.cat([angles.sin(), angles.cos()], dim=-1)
+
+
+ACTIVATIONS = {"mish": nn.Mish, "silu": nn.SiLU}
+
+
+class Conv1dBlock(nn.Module):
+    """Conv1d -> GroupNorm -> activation, length preserved: ``(B, C_in, T) -> (B, C_out, T)``."""
+
+    def __init__(self, in_channels: int, out_channels: int, kernel_size: int, n_groups: int = 8, activation="mish"):
+        super().__init__()
+        self.block = nn.Sequential(
+            nn.Conv1d(in_channels, out_channels, kernel_size, padding=kernel_size // 2),
+            nn.GroupNorm(n_groups, out_channels),
+            ACTIVATIONS[activation](),
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.block(x)
+
+
+class ConditionalResidualBlock1D(nn.Module):
+    """Two conv blocks with FiLM from ``cond (B, cond_dim)`` between them, plus a residual path."""
+
+    def __init__(
+        self, in_channels: int, out_channels: int, cond_dim: int, kernel_size: int = 5, n_groups: int = 8,
+        activation: str = "mish",
+    ):
+        super().__init__()
+        self.first = Conv1dBlock(in_channels, out_channels, kernel_size, n_groups, activation)
+        self.second = Conv1dBlock(out_channels, out_channels, kernel_size, n_groups, activation)
+        self.film = nn.Sequential(ACTIVATIONS[activation](), nn.Linear(cond_dim, 2 * out_channels))
+        self.residual = nn.Conv1d(in_channels, out_channels, 1) if in_channels != out_channels else nn.Identity()
+        self.out_channels = out_channels
+
+    def forward(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        h = self.first(x)
+        scale, shift = self.film(cond).unsqueeze(-1).chunk(2, dim=1)
+        h = self.second(scale * h + shift)
+        return h + self.residual(x)
+
+
+class ConditionalUnet1D(nn.Module):
+    """U-Net over the time axis: ``(B, input_dim, T), tau (B,), global_cond (B, G) -> (B, input_dim, T)``.
+
+    With three ``down_dims`` the horizon ``T`` must be divisible by 4.
+    """
+
+    def __init__(
+        self,
+        input_dim: int = 1,
+        global_cond_dim: int = 4,
+        time_embed_dim: int = 64,
+        down_dims: tuple[int, ...] = (32, 64, 128),
+        kernel_size: int = 5,
+        n_groups: int = 8,
+        activation: str = "mish",
+        blocks_per_stage: int = 2,
+    ):
+        super().__init__()
+        if blocks_per_stage not in (1, 2):
+            raise ValueError(f"blocks_per_stage must be 1 or 2, got {blocks_per_stage}")
+        if activation not in ACTIVATIONS:
+            raise ValueError(f"unknown activation {activation!r}: use one of {sorted(ACTIVATIONS)}")
+        self.time_encoder = nn.Sequential(
+            SinusoidalPosEmb(time_embed_dim),
+            nn.Linear(time_embed_dim, 4 * time_embed_dim),
+            ACTIVATIONS[activation](),
+            nn.Linear(4 * time_embed_dim, time_embed_dim),
+        )
+        cond_dim = time_embed_dim + global_cond_dim
+        dims = [input_dim, *down_dims]
+        pairs = list(zip(dims[:-1], dims[1:]))
+        block = lambda i, o: ConditionalResidualBlock1D(i, o, cond_dim, kernel_size, n_groups, activation)  # noqa: E731
+
+        self.down = nn.ModuleList()
+        for index, (c_in, c_out) in enumerate(pairs):
+            last = index == len(pairs) - 1
+            self.down.append(nn.ModuleList([
+                block(c_in, c_out),
+                block(c_out, c_out) if blocks_per_stage == 2 else nn.Identity(),
+                nn.Identity() if last else nn.Conv1d(c_out, c_out, 3, stride=2, padding=1),
+            ]))
+        self.mid = nn.ModuleList([block(down_dims[-1], down_dims[-1]) for _ in range(blocks_per_stage)])
+        self.up = nn.ModuleList()
+        # Every up stage doubles the length back; the finest skip is not reused, as in Diffusion Policy.
+        for c_in, c_out in reversed(pairs[1:]):
+            self.up.append(nn.ModuleList([
+                block(2 * c_out, c_in),
+                block(c_in, c_in) if blocks_per_stage == 2 else nn.Identity(),
+                nn.ConvTranspose1d(c_in, c_in, 4, stride=2, padding=1),
+            ]))
+        self.final = nn.Sequential(
+            Conv1dBlock(down_dims[0], down_dims[0], kernel_size, n_groups, activation),
+            nn.Conv1d(down_dims[0], input_dim, 1),
+        )
+
+    def forward(self, x: torch.Tensor, tau: torch.Tensor, global_cond: torch.Tensor) -> torch.Tensor:
+        cond = torch.cat([self.time_encoder(tau), global_cond], dim=-1)
+        skips = []
+        for first, second, downsample in self.down:
+            x = _apply(second, first(x, cond), cond)
+            skips.append(x)
+            x = downsample(x)
+        for block in self.mid:
+            x = block(x, cond)
+        for first, second, upsample in self.up:
+            x = torch.cat([x, skips.pop()], dim=1)
+            x = upsample(_apply(second, first(x, cond), cond))
+        return self.final(x)
+
+
+def _apply(block: nn.Module, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+    return x if isinstance(block, nn.Identity) else block(x, cond)
+
+
+class TemporalNoisePredictor(nn.Module):
+    """Velocity network ``model(x (B, 20), state (B, 4), t (B,)) -> (B, 20)``.
+
+    ``t`` may also be a number or a ``(B, 1)`` tensor; it is broadcast to ``(B,)``.
+    States in [0, 1] are mapped to [-1, 1] before conditioning.
+    """
+
+    def __init__(
+        self,
+        action_dim: int = 20,
+        state_dim: int = 4,
+        down_dims=(32, 64, 128),
+        time_embed_dim: int = 64,
+        activation: str = "silu",
+        kernel_size: int = 5,
+        blocks_per_stage: int = 2,
+    ):
+        super().__init__()
+        self.action_dim = action_dim
+        self.state_dim = state_dim
+        self.unet = ConditionalUnet1D(
+            input_dim=1,
+            global_cond_dim=state_dim,
+            time_embed_dim=time_embed_dim,
+            down_dims=tuple(down_dims),
+            activation=activation,
+            kernel_size=kernel_size,
+            blocks_per_stage=blocks_per_stage,
+        )
+
+    def forward(self, x: torch.Tensor, state: torch.Tensor, t) -> torch.Tensor:
+        if x.ndim != 2 or x.shape[1] != self.action_dim:
+            raise ValueError(f"x must have shape (B, {self.action_dim}), got {tuple(x.shape)}")
+        if state.shape != (x.shape[0], self.state_dim):
+            raise ValueError(f"state must have shape ({x.shape[0]}, {self.state_dim}), got {tuple(state.shape)}")
+        t = torch.as_tensor(t, dtype=x.dtype, device=x.device).reshape(-1)
+        if t.numel() == 1:
+            t = t.expand(x.shape[0])
+        if t.shape != (x.shape[0],):
+            raise ValueError(f"t must have shape ({x.shape[0]},), got {tuple(t.shape)}")
+        state = state.to(x.dtype) * 2.0 - 1.0
+        return self.unet(x.unsqueeze(1), t, state).squeeze(1)

@@ -1,0 +1,81 @@
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from flappy.notebook_loader import NotebookError, load_notebook, unfilled_blank
+
+ROOT = Path(__file__).resolve().parent.parent
+SOURCE = ROOT / "source" / "hw1"
+RELEASE = ROOT / "release" / "hw1"
+
+
+def test_source_notebooks_load_as_the_reference_solution():
+    p1 = load_notebook(SOURCE / "p1_behaviour_cloning.ipynb")
+    assert p1.BCPolicy()(torch.rand(2, 4)).shape == (2, 20)
+    p2 = load_notebook(SOURCE / "p2_flow_matching.ipynb")
+    x_t, v = p2.FlowMatchingSchedule().interpolate(torch.rand(3, 20), torch.rand(3))
+    assert x_t.shape == v.shape == (3, 20)
+    assert p2.__answer_cells__ == ["fm_schedule", "fm_loss"]
+
+
+def test_release_notebooks_load_but_their_blanks_raise_by_name():
+    p2 = load_notebook(RELEASE / "p2_flow_matching.ipynb")
+    with pytest.raises(NotImplementedError) as info:
+        p2.FlowMatchingSchedule().interpolate(torch.rand(3, 20), torch.rand(3))
+    assert unfilled_blank(info.value).startswith("FlowMatchingSchedule.interpolate")
+
+
+def _notebook(tmp_path, *sources):
+    cells = [
+        {"cell_type": "code", "source": s, "metadata": {"nbgrader": {"solution": True, "grade": False,
+                                                                       "grade_id": f"answer{i}"}}}
+        for i, s in enumerate(sources)
+    ]
+    cells.append({"cell_type": "code", "source": "raise SystemExit('never run')", "metadata": {}})
+    path = tmp_path / "nb.ipynb"
+    path.write_text(json.dumps({"cells": cells, "metadata": {}, "nbformat": 4, "nbformat_minor": 5}))
+    return path
+
+
+def test_only_definitions_run(tmp_path):
+    path = _notebook(tmp_path, "%matplotlib inline\nK = 3\nprint('side effect')\nopen('/x', 'w')\n"
+                               "def f(x):\n    return x * K\nf(1)\n")
+    module = load_notebook(path)
+    assert module.f(2) == 6
+
+
+@pytest.mark.parametrize(
+    "source, message",
+    [("def f(:\n", "syntax error on line 1"), ("from no_such_module import x\n", "ModuleNotFoundError")],
+)
+def test_broken_answer_cells_name_the_cell(tmp_path, source, message):
+    with pytest.raises(NotebookError, match=rf"cell answer0.*{message}|{message}.*"):
+        load_notebook(_notebook(tmp_path, source))
+
+
+def test_unreadable_or_foreign_notebooks(tmp_path):
+    with pytest.raises(NotebookError, match="no notebook"):
+        load_notebook(tmp_path / "missing.ipynb")
+    bad = tmp_path / "bad.ipynb"
+    bad.write_text("{not json")
+    with pytest.raises(NotebookError, match="invalid JSON"):
+        load_notebook(bad)
+    empty = tmp_path / "empty.ipynb"
+    empty.write_text(json.dumps({"cells": []}))
+    with pytest.raises(NotebookError, match="no nbgrader answer cells"):
+        load_notebook(empty)
+
+
+def test_cli_on_an_unfilled_release_names_the_blank(tmp_path):
+    out = subprocess.run(
+        [sys.executable, "-m", "flappy", "--method", "bc_flow", "--env", "hard", "--quiet",
+         "--notebook", str(RELEASE / "p2_flow_matching.ipynb")],
+        cwd=tmp_path, capture_output=True, text=True,
+    )
+    assert out.returncode == 1
+    assert "flow_matching_loss (p2_flow_matching.ipynb cell fm_loss) is not filled in yet" in out.stderr
+    assert "Traceback" not in out.stderr
