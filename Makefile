@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed
 # nbgrader calls alembic through PATH, so the venv's bin goes first.
 RUN := PATH="$(CURDIR)/$(BIN):$$PATH" MPLBACKEND=Agg
 
-.PHONY: demo test test-fast test-slow bench venv clean
+.PHONY: demo test test-fast test-slow bench bench-train release solutions check-release venv clean
 
 venv: $(STAMP)
 
@@ -19,8 +19,20 @@ $(STAMP): environment.txt pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(RUN) $(BIN)/python -m flappy --method expert --env easy --episodes 50
-	$(RUN) $(BIN)/python -m flappy --method expert --env hard --episodes 50
+	$(RUN) $(BIN)/python -m flappy --method bc --env hard
+	$(RUN) $(BIN)/python -m flappy --method bc_flow --env hard
+	$(RUN) $(BIN)/python -m flappy.compare results/bc_hard.txt results/bc_flow_hard.txt
+
+# Student notebooks from the instructor notebooks (nbgrader generate_assignment).
+release: $(STAMP)
+	$(RUN) $(BIN)/python -m flappy.course release
+
+# The answer key: the instructor notebooks executed top to bottom, outputs kept.
+solutions: $(STAMP)
+	$(RUN) $(BIN)/python -m flappy.course solutions
+
+check-release: $(STAMP)
+	$(RUN) $(BIN)/python -m flappy.course check
 
 test: test-fast test-slow
 
@@ -32,6 +44,9 @@ test-slow: $(STAMP)
 
 bench: $(STAMP)
 	$(RUN) $(BIN)/python -m benchmarks.bench_env
+
+bench-train: $(STAMP)
+	$(RUN) $(BIN)/python -m benchmarks.bench_policies
 
 clean:
 	rm -rf $(VENV) results .pytest_cache

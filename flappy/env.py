@@ -47,7 +47,7 @@ MAX_STEPS = 1000
 ENV_VERSION = 1
 
 DT = 1.0 / 30.0
-GRAVITY = 0.8  # course heights per second squared
+GRAVITY = 1.0  # course heights per second squared
 KP = 30.0
 KD = 9.0
 MAX_THRUST = 2.0 * GRAVITY  # thrust acceleration is clipped to [0, MAX_THRUST]

@@ -26,10 +26,11 @@ from flappy.layout import Layout
 # The expert starts its move toward a double pipe's gap only when the pipe is this
 # close (in course units; 0.01 per step): before that the state cannot tell which
 # gap it will take.
-DOUBLE_COMMIT_DISTANCE = 0.395
+DOUBLE_COMMIT_DISTANCE = 0.295
 # ... and ends the ramp this far before the pipe, so the bird settles in the gap.
 RAMP_END_DISTANCE = 0.12
 COMMIT_JUMP = 0.5  # fraction of the way to the gap the target moves at once
+SINGLE_START_MARGIN = 0.05  # a glide toward a single pipe starts this far past the previous pipe
 RULES = ("random", "upper", "lower")
 
 
@@ -42,6 +43,7 @@ class _Plan:
     end: np.ndarray
     previous: np.ndarray
     target: np.ndarray
+    double: np.ndarray
 
 
 class Expert:
@@ -81,10 +83,10 @@ class Expert:
         edges = np.array([p.right for p in layout.pipes]) + BIRD_RADIUS
         cleared = np.concatenate([[0.0], edges[:-1]])
         double = np.array([p.is_double for p in layout.pipes])
-        # Single pipes: glide from the moment the previous pipe is cleared.
-        start = np.where(double, lefts - DOUBLE_COMMIT_DISTANCE, cleared)
+        # Single pipes: glide from just after the previous pipe is cleared.
+        start = np.where(double, lefts - DOUBLE_COMMIT_DISTANCE, cleared + SINGLE_START_MARGIN)
         end = lefts - RAMP_END_DISTANCE
-        plan = _Plan(edges=edges, start=start, end=end, previous=previous, target=target)
+        plan = _Plan(edges=edges, start=start, end=end, previous=previous, target=target, double=double)
         self._plans[layout.key] = plan
         return plan
 
@@ -93,9 +95,13 @@ class Expert:
         plan = self._plan_for(layout)
         j = np.minimum(np.searchsorted(plan.edges, xs), len(plan.edges) - 1)
         f = np.clip((xs - plan.start[j]) / (plan.end[j] - plan.start[j]), 0.0, 1.0)
-        # At the commitment the target jumps part of the way, then eases into the gap:
-        # the bird leaves at full thrust, so a few steps later its height shows the choice.
-        eased = np.where(f > 0.0, COMMIT_JUMP + (1.0 - COMMIT_JUMP) * f * (2.0 - f), 0.0)
+        # At a double pipe the target jumps part of the way at the commitment, then
+        # eases into the gap: the bird leaves at full thrust, so a few steps later its
+        # height shows the choice. Toward a single pipe it glides smoothly, because
+        # inside a pipe the state does not say how soon the bird will leave it.
+        committed = np.where(f > 0.0, COMMIT_JUMP + (1.0 - COMMIT_JUMP) * f * (2.0 - f), 0.0)
+        gliding = f * f * (3.0 - 2.0 * f)
+        eased = np.where(plan.double[j], committed, gliding)
         return plan.previous[j] + eased * (plan.target[j] - plan.previous[j])
 
     def plan(self, env: FlappyEnv) -> np.ndarray:

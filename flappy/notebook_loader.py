@@ -110,17 +110,19 @@ def load_notebook(path, name: str | None = None) -> types.ModuleType:
 
 
 def unfilled_blank(error: BaseException) -> str | None:
-    """For a ``NotImplementedError`` raised from a notebook cell, the name of the blank it came from."""
+    """For a ``NotImplementedError`` raised by a stub, the name of the blank it came from.
+
+    Code loaded by :func:`load_notebook` is named with its notebook and cell; code
+    run in a live kernel is named by its function alone.
+    """
     if not isinstance(error, NotImplementedError):
         return None
-    frame_names = []
-    tb = error.__traceback__
+    tb, deepest = error.__traceback__, None
     while tb is not None:
-        code = tb.tb_frame.f_code
-        if code.co_filename.startswith("<") and " cell " in code.co_filename:
-            frame_names.append((code.co_qualname, code.co_filename))
+        deepest = tb.tb_frame.f_code
         tb = tb.tb_next
-    if not frame_names:
+    if deepest is None or deepest.co_name == "<module>":
         return None
-    qualname, filename = frame_names[-1]
-    return f"{qualname} ({filename.strip('<>')})"
+    if deepest.co_filename.startswith("<") and " cell " in deepest.co_filename:
+        return f"{deepest.co_qualname} ({deepest.co_filename.strip('<>')})"
+    return deepest.co_qualname

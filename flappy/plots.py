@@ -34,7 +34,8 @@ def show_courses(seed: int = 0, steps: int = 150):
         for _ in range(steps):
             env.step(expert.plan(env)[0])
         ax.imshow(env.render_frame(plan=expert.plan(env)), interpolation="nearest")
-        ax.set_title(f"{mode}: obs = {np.round(env._observation(), 2).tolist()}", fontsize=9)
+        obs = env._observation()
+        ax.set_title(f"{mode}: obs = [" + ", ".join(f"{v:.2f}" for v in obs) + "]", fontsize=9)
         ax.set_axis_off()
     fig.suptitle("The bird (yellow) and the expert's planned chunk (magenta dots)", fontsize=10)
     fig.tight_layout()
@@ -60,8 +61,15 @@ def plot_losses(*results, labels=(), title: str = "training loss", log: bool = T
     return fig
 
 
-def approaching_double_pipe(demos, near: float = 0.36, far: float = 0.42) -> np.ndarray:
-    """Indices of demo states at a double pipe whose distance lies in [near, far] (the expert's commitment)."""
+def approaching_double_pipe(demos, near: float | None = None, far: float | None = None) -> np.ndarray:
+    """Indices of demo states at a double pipe whose distance lies in [near, far].
+
+    The default window is the last 0.06 units before the expert commits to a gap.
+    """
+    from flappy.expert import DOUBLE_COMMIT_DISTANCE
+
+    far = DOUBLE_COMMIT_DISTANCE + 0.005 if far is None else far
+    near = far - 0.06 if near is None else near
     s = demos.states
     return np.flatnonzero((s[:, 1] != s[:, 2]) & (s[:, 0] >= near) & (s[:, 0] <= far))
 
@@ -70,7 +78,7 @@ def _shade_double_pipe(ax, length: int):
     ax.axhspan(-DIVIDER_HALF_HEIGHT, DIVIDER_HALF_HEIGHT, color="tab:green", alpha=0.35, label="divider")
     for sign in (1, -1):
         centre = sign * DOUBLE_GAP_OFFSET
-        ax.axhspan(centre - DOUBLE_GAP_HEIGHT / 2, centre + DOUBLE_GAP_HEIGHT / 2, color="tab:blue", alpha=0.08)
+        ax.axhspan(centre - DOUBLE_GAP_HEIGHT / 2, centre + DOUBLE_GAP_HEIGHT / 2, color="tab:blue", alpha=0.15, label="gaps" if sign > 0 else None)
     ax.set_xlim(0, length - 1)
     ax.set_xlabel("step of the chunk")
     ax.set_ylabel("height relative to the divider's middle")
@@ -161,20 +169,27 @@ def flow_trajectories(policy, state, n: int = 64, seed: int = 0):
 
 
 def plot_flow_trajectories(policy, state, n: int = 64, step_of_chunk: int = -1, seed: int = 0):
-    """How noise becomes an action: one chunk entry of ``n`` samples over flow time tau."""
+    """How noise becomes an action: one chunk entry of ``n`` samples over flow time tau.
+
+    Left: the whole flow from tau = 0; right: its last fifth, where the two gaps separate.
+    """
     plt = _plt()
     taus, xs = flow_trajectories(policy, state, n, seed)
     mid = float(state[1] + state[2]) / 2
-    fig, ax = plt.subplots(figsize=(6, 3.5))
     ends = xs[-1, :, step_of_chunk]
-    for j in range(xs.shape[1]):
-        colour = "tab:blue" if ends[j] > mid else "tab:red"
-        ax.plot(taus, xs[:, j, step_of_chunk] - mid, color=colour, alpha=0.4, linewidth=0.8)
-    ax.axhspan(-DIVIDER_HALF_HEIGHT, DIVIDER_HALF_HEIGHT, xmin=0.9, color="tab:green", alpha=0.35, label="divider")
-    ax.set_xlabel("flow time tau (0 = noise, 1 = action)")
-    ax.set_ylabel("last target of the chunk, relative")
-    ax.set_title("Euler steps carry each noise sample to one of the two gaps")
-    ax.legend(loc="upper left", fontsize=8)
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.5), gridspec_kw={"width_ratios": [3, 2]})
+    for ax, lo in zip(axes, (0.0, 0.8)):
+        keep = taus >= lo - 1e-9
+        for j in range(xs.shape[1]):
+            colour = "tab:blue" if ends[j] > mid else "tab:red"
+            ax.plot(taus[keep], xs[keep, j, step_of_chunk] - mid, color=colour, alpha=0.4, linewidth=0.8)
+        ax.axhspan(-DIVIDER_HALF_HEIGHT, DIVIDER_HALF_HEIGHT, color="tab:green", alpha=0.25, label="divider")
+        ax.set_xlabel("flow time tau (0 = noise, 1 = action)")
+    axes[1].set_ylim(-0.6, 0.6)
+    axes[0].set_ylabel("last target of the chunk, relative")
+    axes[0].legend(loc="upper left", fontsize=8)
+    axes[0].set_title("Euler steps carry each noise sample ...", fontsize=10)
+    axes[1].set_title("... to one of the two gaps (blue: gap 1, red: gap 2)", fontsize=10)
     fig.tight_layout()
     return fig
 

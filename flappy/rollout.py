@@ -41,6 +41,7 @@ class EvalResult:
     lengths: np.ndarray
     crashes: list = field(default_factory=list)
     pipes_passed: np.ndarray | None = None
+    crash_pipe_kinds: list = field(default_factory=list)  # 'single' / 'double' pipe ahead at a crash, else None
 
     @property
     def mean(self) -> float:
@@ -57,6 +58,9 @@ class EvalResult:
 
     def summary(self) -> str:
         causes = ", ".join(f"{k}: {v}" for k, v in sorted(self.crash_counts.items(), key=str) if k is not None)
+        at_single = self.crash_pipe_kinds.count("single")
+        if at_single:
+            causes += f"; {at_single} of them at single pipes"
         return f"{self.mean:.1f} ± {self.std:.1f} over {len(self.lengths)} episodes" + (
             f" (crashes: {causes})" if causes else ""
         )
@@ -178,7 +182,12 @@ def evaluate(
         lengths=np.array([env.steps for env in envs]),
         crashes=[env.crash for env in envs],
         pipes_passed=np.array([env.pipes_passed for env in envs]),
+        crash_pipe_kinds=[_pipe_kind(env) if env.crash else None for env in envs],
     )
+
+
+def _pipe_kind(env: FlappyEnv) -> str:
+    return "double" if env.layout.pipes[env.next_pipe_index()].is_double else "single"
 
 
 @dataclass

@@ -129,8 +129,9 @@ def _check_loss(loss) -> None:
     if not loss.requires_grad:
         raise ValueError("the loss does not depend on the policy's parameters (no gradient): "
                          "compute it from the policy's output")
-    if not torch.isfinite(loss):
-        raise FloatingPointError(f"the loss became {float(loss)}: check the loss function for a division or log")
+    value = float(loss.detach())
+    if not math.isfinite(value):
+        raise FloatingPointError(f"the loss became {value}: check the loss function for a division or log")
 
 
 class _EMA:

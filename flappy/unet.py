@@ -164,13 +164,19 @@ class TemporalNoisePredictor(nn.Module):
         activation: str = "silu",
         kernel_size: int = 5,
         blocks_per_stage: int = 2,
+        state_embed_dim: int = 64,
     ):
         super().__init__()
         self.action_dim = action_dim
         self.state_dim = state_dim
+        # A small MLP turns the 4 numbers into features the FiLM layers can use sharply
+        # (which gap is nearer matters more than any single coordinate).
+        self.state_encoder = nn.Sequential(
+            nn.Linear(state_dim, state_embed_dim), ACTIVATIONS[activation](), nn.Linear(state_embed_dim, state_embed_dim)
+        )
         self.unet = ConditionalUnet1D(
             input_dim=1,
-            global_cond_dim=state_dim,
+            global_cond_dim=state_embed_dim,
             time_embed_dim=time_embed_dim,
             down_dims=tuple(down_dims),
             activation=activation,
@@ -188,5 +194,5 @@ class TemporalNoisePredictor(nn.Module):
             t = t.expand(x.shape[0])
         if t.shape != (x.shape[0],):
             raise ValueError(f"t must have shape ({x.shape[0]},), got {tuple(t.shape)}")
-        state = state.to(x.dtype) * 2.0 - 1.0
+        state = self.state_encoder(state.to(x.dtype) * 2.0 - 1.0)
         return self.unet(x.unsqueeze(1), t, state).squeeze(1)

@@ -1,4 +1,6 @@
 import json
+
+import pytest
 import subprocess
 import sys
 
@@ -21,3 +23,30 @@ def test_json_line_and_results_file(tmp_path):
 def test_unknown_env_is_refused_with_the_choices(tmp_path):
     out = run_cli("--env", "medium", cwd=tmp_path)
     assert out.returncode == 2 and "invalid choice: 'medium'" in out.stderr
+
+
+def test_compare_table(tmp_path):
+    results = tmp_path / "results"
+    for env in ("easy", "hard"):
+        run_cli("--method", "expert", "--env", env, "--episodes", "2", "--quiet", "--results-dir", str(results),
+                cwd=tmp_path)
+    out = subprocess.run([sys.executable, "-m", "flappy.compare", *sorted(map(str, results.glob("*.txt")))],
+                         capture_output=True, text=True)
+    assert out.returncode == 0 and "expert     easy" in out.stdout and "1000.0" in out.stdout
+    bad = tmp_path / "bad.txt"
+    bad.write_text("nothing here")
+    out = subprocess.run([sys.executable, "-m", "flappy.compare", str(bad)], capture_output=True, text=True)
+    assert out.returncode == 1 and "not a results file" in out.stderr
+
+
+def test_notebook_option_is_refused_for_the_expert(tmp_path):
+    out = run_cli("--method", "expert", "--notebook", "x.ipynb", cwd=tmp_path)
+    assert out.returncode == 2 and "--notebook applies to bc and bc_flow" in out.stderr
+
+
+@pytest.mark.slow
+def test_bc_from_the_reference_notebook_fails_on_hard_as_the_lesson_says(tmp_path):
+    out = run_cli("--method", "bc", "--env", "hard", "--json", "--quiet", "--results-dir", str(tmp_path), cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    record = json.loads(out.stdout.strip().splitlines()[-1])
+    assert 150 <= record["mean"] <= 550, record["mean"]

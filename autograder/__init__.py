@@ -1,0 +1,30 @@
+"""The course's grader: hidden checks as pytest modules, run outside the student's kernel.
+
+In a notebook's hidden test cell::
+
+    from autograder import check
+    check("test_fm_sample")
+
+grades that task on the notebook file beside the kernel, in a fresh process, prints
+what was lost and why, and returns the points (nbgrader takes a number as the
+cell's partial credit). From a shell: ``python -m autograder NOTEBOOK...``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+__all__ = ["check"]
+
+
+def check(grade_id: str, notebook: str | Path | None = None) -> float:
+    """Grade one task of the notebook in the current folder; print the messages, return the points."""
+    from autograder.grade import grade_task
+    from autograder.tasks import TASKS
+
+    task = TASKS[grade_id]
+    result = grade_task(task, Path(notebook) if notebook else Path.cwd() / task.notebook)
+    for message in result.messages:
+        print(f"- {message}")
+    print(f"{grade_id}: {result.points:g} / {result.max_points:g} points")
+    return result.points

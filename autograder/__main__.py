@@ -1,0 +1,42 @@
+"""``python -m autograder NOTEBOOK... [--json] [--task GRADE_ID]``: grade without nbgrader."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from autograder.grade import grade_notebook
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m autograder", description=__doc__.splitlines()[0])
+    parser.add_argument("notebooks", nargs="+", type=Path)
+    parser.add_argument("--json", action="store_true", help="end with one line of JSON")
+    parser.add_argument("--task", action="append", help="grade only this task (repeatable)")
+    args = parser.parse_args(argv)
+    report, status = {}, 0
+    for path in args.notebooks:
+        try:
+            results = grade_notebook(path, args.task)
+        except ValueError as error:
+            print(f"error: {error}", file=sys.stderr)
+            status = 1
+            continue
+        total = sum(r.points for r in results.values())
+        max_total = sum(r.max_points for r in results.values())
+        print(f"{path}: {total:g} / {max_total:g}")
+        for grade_id, result in results.items():
+            print(f"  {grade_id:22s} {result.points:g} / {result.max_points:g}")
+            for message in result.messages:
+                print(f"      - {message}")
+        report[str(path)] = {"tasks": {g: r.as_dict() for g, r in results.items()}, "total": total,
+                             "max_total": max_total}
+    if args.json:
+        print(json.dumps({"notebooks": report}))
+    return status
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,130 @@
+"""A catalogue of student submissions: known bugs and correct variants, with the points each must get.
+
+Every entry edits the reference solution (the answer cells of ``source/hw1``) by
+exact text replacement, so the catalogue follows the source: an edit whose text is
+no longer found fails loudly instead of silently testing nothing.
+
+``points`` lists only the tasks the entry changes; every other task keeps full marks.
+The end-to-end tasks (``test_bc_easy``, ``test_fm_hard``) are graded by behaviour: a
+mathematically wrong sampler that still flies keeps those points.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from autograder.tasks import P1, P2, TASKS
+
+SOURCE = Path(__file__).resolve().parent.parent / "source" / "hw1"
+
+
+@dataclass(frozen=True)
+class Submission:
+    name: str
+    notebook: str
+    edits: tuple  # ((cell grade_id, old text, new text), ...)
+    points: dict = field(default_factory=dict)  # grade_id -> expected points where not full marks
+    note: str = ""
+
+    def expected(self) -> dict[str, float]:
+        return {t.grade_id: self.points.get(t.grade_id, t.points) for t in TASKS.values() if t.notebook == self.notebook}
+
+    def write(self, folder: Path) -> Path:
+        """Write the edited notebook into ``folder`` under its course name; returns its path."""
+        notebook = json.loads((SOURCE / self.notebook).read_text())
+        cells = {c["metadata"].get("nbgrader", {}).get("grade_id"): c for c in notebook["cells"]}
+        for grade_id, old, new in self.edits:
+            cell = cells[grade_id]
+            source = "".join(cell["source"])
+            if source.count(old) != 1:
+                raise ValueError(f"{self.name}: the text to edit occurs {source.count(old)} times in cell {grade_id}")
+            cell["source"] = source.replace(old, new)
+        folder.mkdir(parents=True, exist_ok=True)
+        path = folder / self.notebook
+        path.write_text(json.dumps(notebook, indent=1))
+        return path
+
+
+def _p2(name, cell, old, new, note="", **points):
+    return Submission(name, P2, ((cell, old, new),), points, note)
+
+
+def _p1(name, cell, old, new, note="", **points):
+    return Submission(name, P1, ((cell, old, new),), points, note)
+
+
+NOISE = "        noise = torch.randn_like(x1)\n"
+LERP = "        x_t = t * x1 + (1.0 - t) * noise\n"
+LOOP = "        for i in range(self.num_steps):\n"
+TAU = "            tau = torch.full((batch,), i * dt, device=state.device)\n"
+START = "        x = torch.randn(batch, self.action_dim, device=state.device)\n"
+STEP = "            x = x + dt * model(x, state, tau)\n"
+END = "        return x.clamp(0.0, 1.0)\n"
+LOSS_T = "    t = torch.rand(actions.shape[0], device=actions.device)\n"
+LOSS = "    return F.mse_loss(policy.model(x_t, states, t), velocity)\n"
+
+BUGS = [
+    # -- sample ----------------------------------------------------------------
+    _p2("off_by_one_loop", "fm_schedule", LOOP, "        for i in range(self.num_steps + 1):\n",
+        "one Euler step too many", test_fm_sample=2),
+    _p2("tau_plus_dt", "fm_schedule", TAU, TAU.replace("i * dt", "(i + 1) * dt"),
+        "queries the model one step late", test_fm_sample=3),
+    _p2("missing_device", "fm_schedule", START, "        x = torch.randn(batch, self.action_dim)\n",
+        "noise created on the default device", test_fm_sample=3),
+    _p2("missing_clamp", "fm_schedule", END, "        return x\n",
+        "actions outside [0, 1] reach the environment", test_fm_sample=2, test_fm_hard=0),
+    _p2("clamp_every_step", "fm_schedule", STEP + END, STEP + "            x = x.clamp(0.0, 1.0)\n        return x\n",
+        "clamps inside the loop", test_fm_sample=3),
+    _p2("rand_start", "fm_schedule", START, START.replace("torch.randn", "torch.rand"),
+        "starts from U(0, 1) instead of N(0, I)", test_fm_sample=3),
+    # -- interpolate -----------------------------------------------------------
+    _p2("rand_noise", "fm_schedule", NOISE, NOISE.replace("randn_like", "rand_like"),
+        "uniform noise in interpolate", test_fm_interpolate=2),
+    _p2("swapped_noise_and_data", "fm_schedule", LERP, "        x_t = t * noise + (1.0 - t) * x1\n",
+        "tau = 1 is noise", test_fm_interpolate=1, test_fm_hard=0),
+    _p2("velocity_sign", "fm_schedule", "        return x_t, x1 - noise\n", "        return x_t, noise - x1\n",
+        "velocity points to the noise", test_fm_interpolate=2, test_fm_hard=0),
+    _p2("shared_noise", "fm_schedule", NOISE, "        noise = torch.randn_like(x1[:1]).expand_as(x1)\n",
+        "one noise row for the whole batch", test_fm_interpolate=2),
+    _p2("noise_not_resampled", "fm_schedule", NOISE,
+        "        if getattr(self, '_noise', None) is None or self._noise.shape != x1.shape:\n"
+        "            self._noise = torch.randn_like(x1)\n        noise = self._noise\n",
+        "the same noise on every call", test_fm_interpolate=2),
+    # -- loss ------------------------------------------------------------------
+    _p2("rand_vs_randn_tau", "fm_loss", LOSS_T, LOSS_T.replace("torch.rand(", "torch.randn("),
+        "tau drawn from N(0, 1)", test_fm_loss=2, test_fm_hard=0),
+    _p2("fixed_tau", "fm_loss", LOSS_T, "    t = torch.full((actions.shape[0],), 0.5, device=actions.device)\n",
+        "always tau = 0.5", test_fm_loss=2, test_fm_hard=0),
+    _p2("one_tau_per_batch", "fm_loss", LOSS_T, "    t = torch.rand(1, device=actions.device).expand(actions.shape[0])\n",
+        "one tau for the whole batch", test_fm_loss=2),
+    _p2("sum_not_mean", "fm_loss", LOSS, LOSS.replace("velocity)", "velocity, reduction='sum')"),
+        "sums the squared errors", test_fm_loss=2),
+    _p2("loss_against_x1", "fm_loss", LOSS, LOSS.replace("velocity)", "actions)"),
+        "regresses the clean actions, not the velocity", test_fm_loss=2, test_fm_hard=0),
+    # -- P1 --------------------------------------------------------------------
+    _p1("no_sigmoid", "bc_policy", "            nn.Sigmoid(),\n", "",
+        "raw outputs", test_bc_policy=2, test_bc_easy=0),
+    _p1("two_layers", "bc_policy", "            nn.Linear(hidden_dim, hidden_dim),\n            nn.ReLU(),\n", "",
+        "a 2-layer MLP", test_bc_policy=2),
+    _p1("bc_sum_loss", "bc_loss", "F.mse_loss(policy(states), actions)",
+        "F.mse_loss(policy(states), actions, reduction='sum')", "sums the squared errors", test_bc_loss=1),
+    _p1("bc_l1_loss", "bc_loss", "F.mse_loss(policy(states), actions)", "F.l1_loss(policy(states), actions)",
+        "absolute instead of squared error", test_bc_loss=1),
+]
+
+CORRECT_VARIANTS = [
+    _p2("broadcast_with_none", "fm_schedule", "        t = t.reshape(-1, 1)\n", "        t = t[:, None]\n"),
+    _p2("torch_lerp", "fm_schedule", LERP, "        x_t = torch.lerp(noise, x1, t)\n"),
+    _p2("explicit_mean", "fm_loss", LOSS, "    return ((policy.model(x_t, states, t) - velocity) ** 2).mean()\n"),
+    _p2("interpolate_row_loop", "fm_schedule", LERP + "        return x_t, x1 - noise\n",
+        "        rows = [t[i] * x1[i] + (1.0 - t[i]) * noise[i] for i in range(x1.shape[0])]\n"
+        "        return torch.stack(rows), x1 - noise\n"),
+    _p2("sample_with_linspace", "fm_schedule", LOOP + TAU,
+        "        for i, time in enumerate(torch.linspace(0, 1, self.num_steps + 1)[:-1].tolist()):\n"
+        "            tau = torch.full((batch,), time, device=state.device)\n"),
+    _p1("bc_explicit_mean", "bc_loss", "F.mse_loss(policy(states), actions)", "((policy(states) - actions) ** 2).mean()"),
+]
+
+ALL = {s.name: s for s in BUGS + CORRECT_VARIANTS}

@@ -1,0 +1,18 @@
+"""P2 end to end: flow matching trained with the student's interpolate and loss, sampled with their sample."""
+
+import pytest
+
+from autograder.thresholds import EVAL_SEED, FM_HARD_MIN_MEAN, FM_HARD_TRAIN, TRAIN_SEED
+
+
+@pytest.mark.points(4)
+def check_flow_matching_flies_the_hard_course(defs):
+    from flappy import evaluate
+    from autograder.training_cache import trained_flow_policy
+
+    policy, run = trained_flow_policy(defs, FM_HARD_TRAIN, TRAIN_SEED)
+    result = evaluate(policy, "hard", n_episodes=50, seed=EVAL_SEED, progress=False)
+    assert result.mean >= FM_HARD_MIN_MEAN, (
+        f"flow matching trained with your interpolate and flow_matching_loss, sampled with your sample, flew "
+        f"{result.summary()} on the hard course; it should reach {FM_HARD_MIN_MEAN:g} "
+        f"(final training loss {sum(run.losses[-50:]) / 50:.4f})")

@@ -1,0 +1,79 @@
+"""Grade a notebook task by task, each task in its own fresh Python process.
+
+Nothing the student's kernel did (monkeypatching, deleted cells, blanked files) can
+reach these processes: each loads the notebook's graded definitions from the file
+with :func:`flappy.notebook_loader.load_notebook` and runs the task's checks.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from autograder.tasks import CHECKS_DIR, TASKS, Task, tasks_of
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+@dataclass
+class TaskResult:
+    """Points of one task and the messages that explain what was lost."""
+
+    grade_id: str
+    points: float
+    max_points: float
+    messages: list = field(default_factory=list)
+
+    def as_dict(self) -> dict:
+        return {"points": self.points, "max_points": self.max_points, "messages": self.messages}
+
+
+def _env() -> dict:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
+    env.setdefault("MPLBACKEND", "Agg")
+    env["PYTHONWARNINGS"] = "ignore"
+    return env
+
+
+def grade_task(task: Task, notebook: Path) -> TaskResult:
+    """Run the checks of ``task`` on ``notebook`` in a fresh process; never raises for bad student code."""
+    notebook = Path(notebook).resolve()
+    with tempfile.TemporaryDirectory(prefix="grade-") as tmp:
+        report = Path(tmp) / "report.json"
+        command = [
+            sys.executable, "-m", "pytest", str(task.checks), "-q", "--assert=plain", "--no-header",
+            "-p", "no:cacheprovider", "-p", "autograder.plugin", "--rootdir", str(CHECKS_DIR),
+            "-c", str(CHECKS_DIR / "pytest.ini"), f"--notebook={notebook}", f"--report={report}",
+        ]
+        try:
+            done = subprocess.run(command, cwd=tmp, env=_env(), capture_output=True, text=True,
+                                  timeout=task.timeout, stdin=subprocess.DEVNULL)
+        except subprocess.TimeoutExpired:
+            return TaskResult(task.grade_id, 0.0, task.points,
+                              [f"the checks did not finish within {task.timeout} s: does a loop of yours never end?"])
+        if not report.exists():
+            tail = (done.stdout + done.stderr).strip().splitlines()[-3:]
+            return TaskResult(task.grade_id, 0.0, task.points,
+                              ["the grader could not run your code (its process ended early: "
+                               f"exit status {done.returncode}). Last lines: " + " | ".join(tail)])
+        checks = json.loads(report.read_text())
+    points = round(sum(c["points"] for c in checks), 6)
+    messages = list(dict.fromkeys(c["message"] for c in checks if c["message"]))
+    if not checks:
+        messages.append("no check could run")
+    return TaskResult(task.grade_id, min(points, task.points), task.points, messages)
+
+
+def grade_notebook(notebook: Path, only: list[str] | None = None) -> dict[str, TaskResult]:
+    """Every task of the notebook (found by its file name), or just the ``only`` ones."""
+    tasks = [t for t in tasks_of(Path(notebook).name) if not only or t.grade_id in only]
+    if not tasks:
+        known = sorted({t.notebook for t in TASKS.values()})
+        raise ValueError(f"{Path(notebook).name} is not a graded notebook of this course: expected one of {known}")
+    return {task.grade_id: grade_task(task, notebook) for task in tasks}

@@ -1,0 +1,37 @@
+"""Stand-in networks and policies the checks hand to a student's code, to watch what it does."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+
+class Probe(nn.Module):
+    """A velocity network that records every call and answers with ``field(x, t)``."""
+
+    def __init__(self, field=None):
+        super().__init__()
+        self.weight = nn.Parameter(torch.zeros(()))  # so that an autograd graph would show
+        self.field = field or (lambda x, t: torch.zeros_like(x))
+        self.calls: list[dict] = []
+
+    def forward(self, x, state, t):
+        self.calls.append({"x": x.detach().clone(), "state": state, "t": t.detach().clone() if hasattr(t, "detach") else t})
+        return self.field(x, t) + self.weight * 0.0
+
+    @property
+    def taus(self) -> list[float]:
+        return [round(float(c["t"].reshape(-1)[0]), 6) for c in self.calls]
+
+
+class Bundle(nn.Module):
+    """A FlowMatchingPolicy-shaped object: ``.model`` and ``.schedule``."""
+
+    def __init__(self, model, schedule):
+        super().__init__()
+        self.model = model
+        self.schedule = schedule
+
+
+def shape(x) -> str:
+    return str(tuple(x.shape)) if hasattr(x, "shape") else type(x).__name__

@@ -1,0 +1,37 @@
+"""Friendly failure for notebook cells that need a blank the student has not filled in yet.
+
+    with requires("Task 1 (BCPolicy)", "Task 2 (bc_loss)"):
+        policy = BCPolicy()
+        ...
+
+A ``NotImplementedError`` from a stub, or a ``NameError`` for a result an earlier
+cell could not make, becomes one short line in the notebook instead of a long
+traceback from inside the library.
+"""
+
+from __future__ import annotations
+
+from contextlib import contextmanager
+
+
+class UnfilledBlank(RuntimeError):
+    """Raised by :func:`requires`; IPython shows only its message."""
+
+    def _render_traceback_(self):
+        return [f"UnfilledBlank: {self}"]
+
+
+@contextmanager
+def requires(*tasks: str):
+    """Turn a stub's NotImplementedError (or a missing earlier result) into a one-line message."""
+    from flappy.notebook_loader import unfilled_blank
+
+    try:
+        yield
+    except NotImplementedError as error:
+        where = unfilled_blank(error)
+        detail = f" ({where} still raises NotImplementedError)" if where else ""
+        raise UnfilledBlank(f"this cell needs {', '.join(tasks)}; fill in the blank first{detail}") from None
+    except NameError as error:
+        raise UnfilledBlank(f"this cell needs {', '.join(tasks)} and the cells above it to have run "
+                            f"({error})") from None

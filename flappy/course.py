@@ -1,0 +1,117 @@
+"""Course upkeep: regenerate ``release/`` with nbgrader, execute ``solutions/``, check freshness.
+
+    python -m flappy.course release     # nbgrader generate_assignment into release/
+    python -m flappy.course solutions   # execute source/ notebooks into solutions/ (the answer key)
+    python -m flappy.course check       # fail if release/ is not what source/ generates
+
+Generation runs in a temporary copy of the course, so a failed run never leaves a
+half-written ``release/`` behind, and no gradebook is touched.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+ASSIGNMENT = "hw1"
+NOTEBOOKS = ("p1_behaviour_cloning.ipynb", "p2_flow_matching.ipynb")
+
+
+def _env() -> dict:
+    env = dict(os.environ)
+    # nbgrader creates its gradebook through alembic, found on PATH.
+    env["PATH"] = str(Path(sys.executable).parent) + os.pathsep + env.get("PATH", "")
+    env.setdefault("MPLBACKEND", "Agg")
+    return env
+
+
+def generate_release(root: Path = ROOT) -> dict[str, dict]:
+    """Run ``nbgrader generate_assignment`` on a copy of the course; ``{name: notebook json}``."""
+    with tempfile.TemporaryDirectory() as tmp:
+        course = Path(tmp)
+        shutil.copy(root / "nbgrader_config.py", course)
+        shutil.copytree(root / "source" / ASSIGNMENT, course / "source" / ASSIGNMENT,
+                        ignore=shutil.ignore_patterns(".ipynb_checkpoints", "__pycache__"))
+        done = subprocess.run(
+            [sys.executable, "-m", "nbgrader", "generate_assignment", ASSIGNMENT, "--force"],
+            cwd=course, env=_env(), capture_output=True, text=True,
+        )
+        if done.returncode != 0:
+            raise RuntimeError(f"nbgrader generate_assignment failed:\n{done.stdout}\n{done.stderr}")
+        out = course / "release" / ASSIGNMENT
+        return {name: json.loads((out / name).read_text()) for name in NOTEBOOKS}
+
+
+def write_release(root: Path = ROOT) -> None:
+    """Replace ``release/hw1`` with freshly generated student notebooks."""
+    notebooks = generate_release(root)
+    target = root / "release" / ASSIGNMENT
+    target.mkdir(parents=True, exist_ok=True)
+    for name, notebook in notebooks.items():
+        _write_json_atomically(target / name, notebook)
+        print(f"wrote {target.relative_to(root) / name}")
+
+
+def stale_release(root: Path = ROOT) -> list[str]:
+    """Names of the release notebooks that differ from what ``source/`` generates now."""
+    fresh = generate_release(root)
+    stale = []
+    for name, notebook in fresh.items():
+        path = root / "release" / ASSIGNMENT / name
+        if not path.exists() or json.loads(path.read_text()) != notebook:
+            stale.append(name)
+    return stale
+
+
+def execute_solutions(root: Path = ROOT, timeout: int = 600) -> None:
+    """Execute each source notebook top to bottom and save it, outputs included, in ``solutions/``."""
+    import nbformat
+    from nbclient import NotebookClient
+
+    source = root / "source" / ASSIGNMENT
+    target = root / "solutions" / ASSIGNMENT
+    target.mkdir(parents=True, exist_ok=True)
+    for name in NOTEBOOKS:
+        notebook = nbformat.read(source / name, as_version=4)
+        client = NotebookClient(notebook, timeout=timeout, kernel_name="python3",
+                                resources={"metadata": {"path": str(source)}})
+        client.execute()
+        _write_json_atomically(target / name, json.loads(nbformat.writes(notebook)))
+        print(f"executed {name} -> {target.relative_to(root) / name}")
+
+
+def _write_json_atomically(path: Path, notebook: dict) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    with os.fdopen(fd, "w") as handle:
+        json.dump(notebook, handle, indent=1, ensure_ascii=False)
+        handle.write("\n")
+    os.chmod(tmp, 0o644)
+    os.replace(tmp, path)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m flappy.course", description=__doc__.splitlines()[0])
+    parser.add_argument("action", choices=("release", "solutions", "check"))
+    args = parser.parse_args(argv)
+    if args.action == "release":
+        write_release()
+    elif args.action == "solutions":
+        execute_solutions()
+    else:
+        stale = stale_release()
+        if stale:
+            print(f"release/ is stale for {', '.join(stale)}: run `make release` and commit it", file=sys.stderr)
+            return 1
+        print("release/ matches source/")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,55 @@
+"""The course files: release/ is what source/ generates, and it gives nothing away."""
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+from flappy.course import NOTEBOOKS, stale_release
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _cells(folder, name):
+    return json.loads((ROOT / folder / "hw1" / name).read_text())["cells"]
+
+
+def _regions(text, begin, end):
+    return re.findall(rf"{begin}\n(.*?)\n[ \t]*{end}", text, re.S)
+
+
+@pytest.mark.parametrize("name", NOTEBOOKS)
+def test_release_holds_no_solution_and_no_hidden_test(name):
+    release_text = "\n".join("".join(c["source"]) for c in _cells("release", name))
+    assert "BEGIN SOLUTION" not in release_text and "HIDDEN TESTS" not in release_text
+    source = "\n".join("".join(c["source"]) for c in _cells("source", name))
+    regions = _regions(source, r"### BEGIN SOLUTION", r"### END SOLUTION")
+    regions += _regions(source, r"### BEGIN HIDDEN TESTS", r"### END HIDDEN TESTS")
+    public = source
+    for region in regions:
+        public = public.replace(region, "")
+    for region in regions:
+        for line in region.splitlines():
+            line = line.strip()
+            # Lines the public part of the notebook shows anyway (super().__init__() ...) prove nothing.
+            if len(line) > 12 and not line.startswith("#") and line not in public:
+                assert line not in release_text, f"{name}: the release shows the line {line!r}"
+
+
+@pytest.mark.parametrize("name", NOTEBOOKS)
+def test_every_graded_cell_has_a_stable_id_and_points(name):
+    ids = []
+    for cell in _cells("source", name):
+        meta = cell["metadata"].get("nbgrader", {})
+        if meta.get("grade") or meta.get("solution"):
+            assert meta.get("grade_id"), "a graded cell without grade_id"
+            ids.append(meta["grade_id"])
+        if meta.get("grade"):
+            assert meta.get("points", 0) > 0
+    assert len(ids) == len(set(ids))
+
+
+@pytest.mark.slow
+def test_release_is_fresh():
+    assert stale_release() == [], "release/ is stale: run `make release` and commit it"

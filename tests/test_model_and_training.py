@@ -1,0 +1,101 @@
+import pytest
+import torch
+from torch import nn
+
+from flappy.policies import FlowMatchingPolicy, make_velocity_net
+from flappy.training import TrainConfig, train
+from flappy.unet import ConditionalUnet1D, SinusoidalPosEmb, TemporalNoisePredictor
+
+
+def test_velocity_net_shapes_and_time_forms():
+    net = make_velocity_net()
+    x, s = torch.randn(5, 20), torch.rand(5, 4)
+    assert net(x, s, torch.rand(5)).shape == (5, 20)
+    assert torch.allclose(net(x, s, torch.full((5,), 0.3)), net(x, s, 0.3), atol=1e-6)
+    with pytest.raises(ValueError, match=r"x must have shape \(B, 20\)"):
+        net(torch.randn(5, 10), s, torch.rand(5))
+    with pytest.raises(ValueError, match="state must have shape"):
+        net(x, torch.rand(5, 3), torch.rand(5))
+
+
+@pytest.mark.parametrize("blocks", [1, 2])
+def test_unet_keeps_the_horizon_and_depends_on_time_and_state(blocks):
+    torch.manual_seed(0)
+    unet = ConditionalUnet1D(1, 4, 32, (16, 32, 64), blocks_per_stage=blocks)
+    x = torch.randn(3, 1, 20)
+    out = unet(x, torch.zeros(3), torch.zeros(3, 4))
+    assert out.shape == (3, 1, 20)
+    assert not torch.allclose(out, unet(x, torch.ones(3), torch.zeros(3, 4)))
+    assert not torch.allclose(out, unet(x, torch.zeros(3), torch.ones(3, 4)))
+
+
+def test_time_embedding_is_scaled_for_unit_interval():
+    emb = SinusoidalPosEmb(32)
+    near = (emb(torch.tensor([0.0])) - emb(torch.tensor([0.05]))).norm()
+    assert near > 1.0  # unscaled, tau in [0, 1] would barely move the features
+
+
+def test_train_config_validates_itself():
+    with pytest.raises(ValueError, match="steps"):
+        TrainConfig(steps=0)
+    with pytest.raises(ValueError, match="ema_decay"):
+        TrainConfig(ema_decay=1.5)
+    with pytest.raises(ValueError, match="warmup_steps"):
+        TrainConfig(steps=10, warmup_steps=20)
+    config = TrainConfig(steps=100, lr=1.0, warmup_steps=10, final_lr_fraction=0.1)
+    assert config.lr_at(0) == pytest.approx(0.1) and config.lr_at(9) == pytest.approx(1.0)
+    assert config.lr_at(99) == pytest.approx(0.1, abs=1e-3)
+
+
+def _mse(policy, states, actions):
+    return ((policy(states) - actions) ** 2).mean()
+
+
+def _tiny():
+    torch.manual_seed(0)
+    return nn.Sequential(nn.Linear(4, 8), nn.ReLU(), nn.Linear(8, 20))
+
+
+def test_same_seed_same_training_and_the_loss_falls():
+    states, actions = torch.rand(256, 4), torch.rand(256, 20)
+    config = TrainConfig(steps=60, batch_size=32, lr=1e-2, warmup_steps=5, ema_decay=0.9, seed=3)
+    a, b = _tiny(), _tiny()
+    ra = train(a, _mse, states, actions, config, progress=False)
+    rb = train(b, _mse, states, actions, config, progress=False)
+    assert ra.losses == rb.losses
+    assert all(torch.equal(p, q) for p, q in zip(a.parameters(), b.parameters()))
+    assert sum(ra.losses[-10:]) < sum(ra.losses[:10])
+    rng_before = torch.random.get_rng_state()
+    train(_tiny(), _mse, states, actions, TrainConfig(steps=2, warmup_steps=0), progress=False)
+    assert torch.equal(rng_before, torch.random.get_rng_state())
+
+
+@pytest.mark.parametrize(
+    "loss_fn, message",
+    [
+        (lambda p, s, a: (p(s) - a) ** 2, "scalar tensor"),
+        (lambda p, s, a: torch.tensor(1.0), "no gradient"),
+        (lambda p, s, a: p(s).sum() * float("nan"), "became nan"),
+    ],
+)
+def test_bad_losses_are_named(loss_fn, message):
+    with pytest.raises((ValueError, FloatingPointError), match=message):
+        train(_tiny(), loss_fn, torch.rand(8, 4), torch.rand(8, 20), TrainConfig(steps=2, warmup_steps=0),
+              progress=False)
+
+
+def test_flow_matching_policy_needs_a_schedule():
+    with pytest.raises(TypeError, match="interpolate"):
+        FlowMatchingPolicy(object())
+
+    class Schedule:
+        num_steps = 3
+
+        def interpolate(self, x1, t):
+            return x1, x1
+
+        def sample(self, model, state):
+            return torch.zeros(len(state), 20)
+
+    policy = FlowMatchingPolicy(Schedule(), TemporalNoisePredictor(down_dims=(8, 16, 32)))
+    assert policy(torch.rand(2, 4)).shape == (2, 20)

@@ -1,0 +1,59 @@
+"""The notebooks as students and TAs meet them: the release runs unfilled, the answer key is complete."""
+
+import json
+from pathlib import Path
+
+import nbformat
+import pytest
+from nbclient import NotebookClient
+
+from flappy.course import NOTEBOOKS
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _errors(notebook):
+    """``(grade_id or index, ename)`` of every cell that raised."""
+    found = []
+    for index, cell in enumerate(notebook.cells):
+        for output in cell.get("outputs", []):
+            if output.get("output_type") == "error":
+                found.append((cell.metadata.get("nbgrader", {}).get("grade_id", index), output["ename"]))
+    return found
+
+
+@pytest.mark.parametrize("name", NOTEBOOKS)
+def test_answer_key_has_outputs_figures_and_animations_and_no_errors(name):
+    notebook = json.loads((ROOT / "solutions" / "hw1" / name).read_text())
+    code = [c for c in notebook["cells"] if c["cell_type"] == "code"]
+    assert all(c.get("execution_count") for c in code), "every code cell of the answer key has run"
+    outputs = [o for c in code for o in c.get("outputs", [])]
+    assert not [o for o in outputs if o["output_type"] == "error"]
+    assert sum("image/png" in o.get("data", {}) for o in outputs) >= 3
+    assert any("<script" in "".join(o.get("data", {}).get("text/html", "")) for o in outputs), "an animation"
+
+
+@pytest.mark.parametrize("name", NOTEBOOKS)
+def test_answer_key_is_the_current_source(name):
+    solution = json.loads((ROOT / "solutions" / "hw1" / name).read_text())
+    source = json.loads((ROOT / "source" / "hw1" / name).read_text())
+    assert ["".join(c["source"]) for c in solution["cells"]] == ["".join(c["source"]) for c in source["cells"]], (
+        "solutions/ is stale: run `make solutions` and commit it"
+    )
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", NOTEBOOKS)
+def test_unfilled_release_runs_top_to_bottom_with_clear_errors(name, tmp_path):
+    notebook = nbformat.read(ROOT / "release" / "hw1" / name, as_version=4)
+    client = NotebookClient(notebook, timeout=300, kernel_name="python3", allow_errors=True,
+                            resources={"metadata": {"path": str(ROOT / "release" / "hw1")}})
+    client.execute()
+    errors = _errors(notebook)
+    kinds = {ename for _, ename in errors}
+    assert kinds <= {"NotImplementedError", "UnfilledBlank"}, errors
+    assert "NotImplementedError" in kinds
+    # A stub fails in the test cell right after it; later cells say which task they need.
+    assert all(str(cell_id).startswith("test_") for cell_id, ename in errors if ename == "NotImplementedError")
+    last = notebook.cells[-1]
+    assert last.cell_type == "markdown"  # the written answer is still there to fill in
