@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed
 # nbgrader calls alembic through PATH, so the venv's bin goes first.
 RUN := PATH="$(CURDIR)/$(BIN):$$PATH" MPLBACKEND=Agg
 
-.PHONY: demo test test-fast test-slow bench bench-train release solutions check-release venv clean
+.PHONY: demo test test-fast test-slow bench bench-train bench-grade release solutions check-release venv clean
 
 venv: $(STAMP)
 
@@ -19,6 +19,7 @@ $(STAMP): environment.txt pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
+	$(RUN) $(BIN)/python -m autograder.classroom
 	$(RUN) $(BIN)/python -m flappy --method bc --env hard
 	$(RUN) $(BIN)/python -m flappy --method bc_flow --env hard
 	$(RUN) $(BIN)/python -m flappy.compare results/bc_hard.txt results/bc_flow_hard.txt
@@ -48,5 +49,8 @@ bench: $(STAMP)
 bench-train: $(STAMP)
 	$(RUN) $(BIN)/python -m benchmarks.bench_policies
 
+bench-grade: $(STAMP)
+	$(RUN) $(BIN)/python -m benchmarks.bench_grading
+
 clean:
-	rm -rf $(VENV) results .pytest_cache
+	rm -rf $(VENV) results .pytest_cache demo_class

@@ -34,3 +34,8 @@ c.Execute.allow_errors = True
 # A deleted or edited test cell is restored from the source before grading.
 c.OverwriteCells.add_missing_cells = True
 c.OverwriteCells.enforce_metadata = True
+
+# nbgrader scores a test cell 0 when it writes anything to stderr; library warnings
+# (not the student's errors, which arrive as error outputs) are dropped first.
+c.IgnorePattern.enabled = True
+c.IgnorePattern.pattern = r"(?i)warning"

@@ -70,7 +70,7 @@ BUGS = [
     _p2("off_by_one_loop", "fm_schedule", LOOP, "        for i in range(self.num_steps + 1):\n",
         "one Euler step too many", test_fm_sample=2),
     _p2("tau_plus_dt", "fm_schedule", TAU, TAU.replace("i * dt", "(i + 1) * dt"),
-        "queries the model one step late", test_fm_sample=3),
+        "queries the model one step late", test_fm_sample=3, test_fm_hard=0),
     _p2("missing_device", "fm_schedule", START, "        x = torch.randn(batch, self.action_dim)\n",
         "noise created on the default device", test_fm_sample=3),
     _p2("missing_clamp", "fm_schedule", END, "        return x\n",

@@ -1,8 +1,16 @@
-"""Budgets and pass marks of the end-to-end tasks, with the measurements they rest on.
+"""Budgets and pass marks of the end-to-end tasks, and the measurements they rest on.
 
-Each pass mark sits well below what the reference reaches and well above what a
-broken submission reaches; the figures behind them are in benchmarks/RESULTS.md
-("Grading thresholds"), measured with ``python -m benchmarks.bench_thresholds``.
+Each pass mark sits well below what the reference reaches and well above what the
+failing alternatives reach. Measured on 2 CPU cores (50 episodes, evaluation seed 1):
+
+* ``test_fm_hard`` — the reference trained for 1500 steps: 914, 940 and 832 for
+  training seeds 0, 1, 2 (grading uses seed 0). The same networks sampled with one
+  Euler step, which collapses to the mean: 550, 407, 474; BC on hard: 347 to 504.
+  Pass mark 750.
+* ``test_bc_easy`` — BC with the reference blanks: 1000 for every seed; pass mark 900.
+
+Grading trains for 1500 steps, not the notebook's 2000, so that one submission is
+graded in a few minutes.
 """
 
 from dataclasses import replace
@@ -14,6 +22,5 @@ EVAL_SEED = 1  # courses the notebook's own evaluation (seed 0) never showed
 
 BC_EASY_MIN_MEAN = 900.0
 
-# Grading trains for fewer steps than the notebook, to keep one submission's grading short.
-FM_HARD_TRAIN = replace(FM_TRAIN, steps=1200)
-FM_HARD_MIN_MEAN = 800.0
+FM_HARD_TRAIN = replace(FM_TRAIN, steps=1500)
+FM_HARD_MIN_MEAN = 750.0

@@ -1,29 +1,35 @@
 """Train the graded flow-matching policy, optionally reusing an earlier identical training.
 
 Training depends only on the student's ``interpolate`` and ``flow_matching_loss`` (and
-the seed and budget), so a grader run over many variants that share them, such as the
-bug catalogue, may set ``AUTOGRADER_TRAIN_CACHE`` to a folder and train each distinct
-pair once. Real grading leaves it unset: every submission trains afresh.
+the seed and budget). A grader run over many variants, such as the bug catalogue, may
+set ``AUTOGRADER_TRAIN_CACHE`` to a folder: variants whose two functions give the same
+numbers on a fixed probe (same random draws, same values to 1e-4) share one training.
+Real grading leaves it unset, and every submission trains afresh.
 """
 
 from __future__ import annotations
 
 import hashlib
-import marshal
 import os
 from pathlib import Path
 
 import torch
 
 
-def _code_key(defs, config, seed: int) -> str:
-    digest = hashlib.sha256(repr((config, seed)).encode())
-    for fn in (defs.FlowMatchingSchedule.interpolate, defs.flow_matching_loss):
-        code = fn.__code__
-        digest.update(marshal.dumps(code.replace(co_filename="", co_firstlineno=1)))
+def _behaviour_key(defs, config, seed: int) -> str:
+    """Hash of what interpolate and the loss compute on a fixed probe, plus the budget."""
     from flappy.demos import _fingerprint
+    from flappy.policies import FlowMatchingPolicy, make_velocity_net
 
-    digest.update(_fingerprint().encode())
+    digest = hashlib.sha256(repr((config, seed, _fingerprint())).encode())
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(1234)
+        x1, t = torch.rand(64, 20), torch.rand(64)
+        x_t, velocity = defs.FlowMatchingSchedule().interpolate(x1, t)
+        policy = FlowMatchingPolicy(defs.FlowMatchingSchedule(), make_velocity_net())
+        loss = defs.flow_matching_loss(policy, torch.rand(64, 4), x1)
+    for value in (x_t, velocity, loss):
+        digest.update(torch.round(value.detach().double() * 1e4).to(torch.int64).numpy().tobytes())
     return digest.hexdigest()[:20]
 
 
@@ -33,7 +39,7 @@ def trained_flow_policy(defs, config, seed: int):
     from flappy.training import TrainResult
 
     folder = os.environ.get("AUTOGRADER_TRAIN_CACHE")
-    path = Path(folder) / f"fm-{_code_key(defs, config, seed)}.pt" if folder else None
+    path = Path(folder) / f"fm-{_behaviour_key(defs, config, seed)}.pt" if folder else None
     if path is not None and path.exists():
         policy = recipes.make_flow_policy(defs, seed)
         saved = torch.load(path, weights_only=True)

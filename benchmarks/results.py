@@ -5,9 +5,10 @@ from __future__ import annotations
 import os
 import platform
 import re
-import tempfile
 from datetime import date
 from pathlib import Path
+
+from flappy.files import atomic_open
 
 RESULTS = Path(__file__).with_name("RESULTS.md")
 HEADER = "# Benchmark results\n\nMedians of repeated runs; the machines are shared, so compare ratios more than seconds.\n"
@@ -28,7 +29,5 @@ def write_section(title: str, body: str) -> None:
     block = f"## {title}\n\n{body.strip()}\n"
     pattern = re.compile(rf"^## {re.escape(title)}\n.*?(?=^## |\Z)", re.S | re.M)
     text = pattern.sub(lambda m: block + "\n", text) if pattern.search(text) else text.rstrip() + "\n\n" + block
-    fd, tmp = tempfile.mkstemp(dir=RESULTS.parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as handle:
+    with atomic_open(RESULTS) as handle:
         handle.write(text.rstrip() + "\n")
-    os.replace(tmp, RESULTS)

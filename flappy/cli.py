@@ -16,11 +16,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
 from pathlib import Path
 
+from flappy.files import atomic_open
 from flappy.layout import MODES
 
 METHODS = ("expert", "bc", "bc_flow")
@@ -67,19 +66,6 @@ def make_policy(args):
     print(f"trained {args.method} on {args.env} in {result.seconds:.0f} s, final loss "
           f"{sum(result.losses[-50:]) / len(result.losses[-50:]):.4f}")
     return policy
-
-
-def write_atomically(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file, so no reader sees half of it."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as handle:
-            handle.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def main(argv=None) -> int:
@@ -129,7 +115,8 @@ def run(args) -> int:
         "lengths": [int(n) for n in result.lengths],
     }
     out = args.results_dir / f"{args.method}_{args.env}.txt"
-    write_atomically(out, f"{line}\nmean {result.mean:.2f}\nstd {result.std:.2f}\n" + json.dumps(record) + "\n")
+    with atomic_open(out) as handle:
+        handle.write(f"{line}\nmean {result.mean:.2f}\nstd {result.std:.2f}\n" + json.dumps(record) + "\n")
     print(f"wrote {out}", file=sys.stderr if args.json else sys.stdout)
     if args.json:
         print(json.dumps(record))

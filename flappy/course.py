@@ -19,6 +19,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from flappy.files import atomic_open
+
 ROOT = Path(__file__).resolve().parent.parent
 ASSIGNMENT = "hw1"
 NOTEBOOKS = ("p1_behaviour_cloning.ipynb", "p2_flow_matching.ipynb")
@@ -88,12 +90,9 @@ def execute_solutions(root: Path = ROOT, timeout: int = 600) -> None:
 
 
 def _write_json_atomically(path: Path, notebook: dict) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as handle:
+    with atomic_open(path) as handle:
         json.dump(notebook, handle, indent=1, ensure_ascii=False)
         handle.write("\n")
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)
 
 
 def main(argv=None) -> int:

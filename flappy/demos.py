@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import tempfile
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,6 +23,7 @@ import numpy as np
 
 from flappy.env import ACTION_CHUNK, ENV_VERSION, MAX_STEPS, FlappyEnv
 from flappy.expert import Expert
+from flappy.files import atomic_open
 from flappy.layout import check_mode
 from flappy.rollout import episode_seeds
 
@@ -145,10 +145,7 @@ def _collect(mode: str, n_episodes: int, seed: int, rule: str, progress: bool) -
 def _save_atomically(path: Path, demos: Demos) -> None:
     """Write to a temporary file beside ``path`` and rename it, so no reader sees half a file."""
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp.npz")
-        with os.fdopen(fd, "wb") as handle:
+        with atomic_open(path, "wb") as handle:
             np.savez(handle, states=demos.states, actions=demos.actions, episode=demos.episode)
-        os.replace(tmp, path)
     except OSError as error:  # a read-only cache still leaves the caller its demonstrations
         warnings.warn(f"could not cache demonstrations in {path.parent} ({error})")

@@ -1,0 +1,64 @@
+"""Wall time of grading one submission (both notebooks, hidden checks included).
+
+    python -m benchmarks.bench_grading [--repeats 1]
+
+Measures nbgrader autograde of the reference submission in a fresh demo course, and
+the standalone grader (``python -m autograder``) on the same notebooks; writes the
+"Grading" section of benchmarks/RESULTS.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from autograder.classroom import autograde, hand_in, make_course
+from autograder.tasks import P1, P2
+from benchmarks.results import machine_line, write_section
+
+SOURCE = Path(__file__).resolve().parent.parent / "source" / "hw1"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--repeats", type=int, default=1)
+    args = parser.parse_args()
+    nbgrader_times, standalone_times = [], []
+    for _ in range(args.repeats):
+        with tempfile.TemporaryDirectory() as tmp:
+            course = Path(tmp) / "course"
+            make_course(course)
+            hand_in(course, "ada", {P1: SOURCE / P1, P2: SOURCE / P2})
+            start = time.perf_counter()
+            attention = autograde(course, ["ada"])
+            nbgrader_times.append(time.perf_counter() - start)
+            if attention["ada"]:
+                raise SystemExit(f"autograde of the reference needed attention: {attention['ada']}")
+        start = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "autograder", str(SOURCE / P1), str(SOURCE / P2)], check=True,
+                       capture_output=True)
+        standalone_times.append(time.perf_counter() - start)
+    med = statistics.median
+    body = "\n".join([
+        machine_line(),
+        "",
+        f"Command: `make bench-grade` (`python -m benchmarks.bench_grading --repeats {args.repeats}`).",
+        "",
+        "| one submission, both notebooks | median | runs | target |",
+        "|---|---|---|---|",
+        f"| `nbgrader autograde` (executes the notebooks, then the hidden checks) | {med(nbgrader_times):.0f} s | "
+        + ", ".join(f"{t:.0f}" for t in nbgrader_times) + " | ≤ 300 s (aim 180) |",
+        f"| `python -m autograder` (hidden checks only) | {med(standalone_times):.0f} s | "
+        + ", ".join(f"{t:.0f}" for t in standalone_times) + " | — |",
+    ])
+    write_section("Grading", body)
+    print(body)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,124 @@
+"""The grader: right points, reproducible, explained, and robust to bad submissions."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from autograder.bugs import ALL, BUGS, CORRECT_VARIANTS
+from autograder.grade import grade_notebook
+from autograder.tasks import P1, P2, TASKS, tasks_of
+
+ROOT = Path(__file__).resolve().parent.parent
+SOURCE = ROOT / "source" / "hw1"
+RELEASE = ROOT / "release" / "hw1"
+QUICK = ["test_fm_interpolate", "test_fm_sample", "test_fm_loss", "test_bc_policy", "test_bc_loss"]
+
+
+def test_task_points_match_the_notebook_cells():
+    for name in (P1, P2):
+        cells = json.loads((SOURCE / name).read_text())["cells"]
+        graded = {c["metadata"]["nbgrader"]["grade_id"]: c["metadata"]["nbgrader"]["points"]
+                  for c in cells if c["metadata"].get("nbgrader", {}).get("grade") and c["cell_type"] == "code"}
+        assert graded == {t.grade_id: t.points for t in tasks_of(name)}
+        for grade_id in graded:
+            source = next("".join(c["source"]) for c in cells if c["metadata"]["nbgrader"].get("grade_id") == grade_id)
+            assert f'check("{grade_id}")' in source, "a hidden cell shows one call into the grader"
+
+
+def test_check_points_add_up_to_the_task_points():
+    import re
+
+    for task in TASKS.values():
+        text = task.checks.read_text()
+        assert sum(float(p) for p in re.findall(r"@pytest.mark.points\(([\d.]+)\)", text)) == task.points, task.grade_id
+
+
+def test_reference_gets_full_marks_and_the_release_none_with_reasons():
+    source = grade_notebook(SOURCE / P2, ["test_fm_sample"])["test_fm_sample"]
+    assert source.points == 4 and source.messages == []
+    release = grade_notebook(RELEASE / P2, ["test_fm_sample"])["test_fm_sample"]
+    assert release.points == 0
+    assert release.messages == ["FlowMatchingSchedule.sample (p2_flow_matching.ipynb cell fm_schedule) is not filled "
+                                "in yet (it raises NotImplementedError)"]
+
+
+def _write(tmp_path, name, cell, old, new):
+    from autograder.bugs import Submission
+
+    return Submission("custom", name, ((cell, old, new),)).write(tmp_path)
+
+
+def test_an_endless_loop_times_out_and_scores_zero(tmp_path, monkeypatch):
+    from autograder import grade
+
+    path = _write(tmp_path, P1, "bc_loss", "    return F.mse_loss(policy(states), actions)\n",
+                  "    while True:\n        pass\n")
+    task = TASKS["test_bc_loss"]
+    monkeypatch.setitem(TASKS, "test_bc_loss", type(task)(task.grade_id, task.notebook, task.points, timeout=15))
+    result = grade.grade_task(TASKS["test_bc_loss"], path)
+    assert result.points == 0 and "did not finish within 15 s" in result.messages[0]
+
+
+def test_code_that_kills_its_process_scores_zero_with_a_reason(tmp_path):
+    path = _write(tmp_path, P1, "bc_loss", "    return F.mse_loss(policy(states), actions)\n",
+                  "    import os\n    os._exit(3)\n")
+    result = grade_notebook(path, ["test_bc_loss"])["test_bc_loss"]
+    assert result.points == 0 and "ended early" in result.messages[0]
+
+
+def test_messages_speak_of_the_students_code_not_the_checks(tmp_path):
+    path = ALL["tau_plus_dt"].write(tmp_path)
+    result = grade_notebook(path, ["test_fm_sample"])["test_fm_sample"]
+    assert result.messages == ["with num_steps = 1, query 0 was at tau = 1; it should be at tau = 0 "
+                               "(the first query is at tau = 0)"]
+    text = " ".join(result.messages)
+    assert "def check_" not in text and "assert " not in text and "probe" not in text.lower()
+
+
+def test_a_foreign_notebook_is_refused(tmp_path):
+    other = tmp_path / "homework.ipynb"
+    other.write_text("{}")
+    out = subprocess.run([sys.executable, "-m", "autograder", str(other)], capture_output=True, text=True)
+    assert out.returncode == 1 and "not a graded notebook of this course" in out.stderr
+
+
+def test_json_report_and_repeatable_grades(tmp_path):
+    command = [sys.executable, "-m", "autograder", str(SOURCE / P1), "--task", "test_bc_policy", "--json"]
+    first = subprocess.run(command, capture_output=True, text=True, cwd=tmp_path)
+    second = subprocess.run(command, capture_output=True, text=True, cwd=tmp_path)
+    report = json.loads(first.stdout.strip().splitlines()[-1])
+    assert report == json.loads(second.stdout.strip().splitlines()[-1])
+    entry = report["notebooks"][str(SOURCE / P1)]
+    assert entry["tasks"]["test_bc_policy"] == {"points": 3.0, "max_points": 3, "messages": []}
+    assert entry["total"] == 3.0 and entry["max_total"] == 3
+
+
+FAST_SAMPLES = {"swapped_noise_and_data", "one_tau_per_batch", "no_sigmoid", "torch_lerp"}
+
+
+@pytest.mark.parametrize(
+    "submission",
+    [pytest.param(s, marks=() if s.name in FAST_SAMPLES else pytest.mark.slow) for s in BUGS + CORRECT_VARIANTS],
+    ids=lambda s: s.name,
+)
+def test_catalogue_on_the_quick_tasks(submission, tmp_path):
+    path = submission.write(tmp_path)
+    quick = [t for t in QUICK if TASKS[t].notebook == submission.notebook]
+    results = grade_notebook(path, quick)
+    expected = submission.expected()
+    assert {g: r.points for g, r in results.items()} == {g: expected[g] for g in quick}, submission.note
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("submission", BUGS + CORRECT_VARIANTS, ids=lambda s: s.name)
+def test_catalogue_end_to_end(submission, tmp_path, tmp_path_factory, monkeypatch):
+    monkeypatch.setenv("AUTOGRADER_TRAIN_CACHE", str(tmp_path_factory.getbasetemp() / "grader-training"))
+    path = submission.write(tmp_path)
+    slow = [t.grade_id for t in tasks_of(submission.notebook) if t.grade_id not in QUICK]
+    results = grade_notebook(path, slow)
+    expected = submission.expected()
+    assert {g: r.points for g, r in results.items()} == {g: expected[g] for g in slow}, (
+        submission.note, {g: r.messages for g, r in results.items()})

@@ -1,0 +1,63 @@
+"""nbgrader end to end: generate, hand in, autograde, feedback, export, as instructors run it."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from autograder.classroom import export_grades, print_table, run_class
+from autograder.tasks import P1, P2, TASKS
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _saboteur_p1(folder: Path) -> Path:
+    """A P1 hand-in whose Task 1 is right, whose Task 2 cell writes to stderr and raises, and which
+    deleted the test cell of Task 2."""
+    source = json.loads((ROOT / "source" / "hw1" / P1).read_text())
+    release = json.loads((ROOT / "release" / "hw1" / P1).read_text())
+    by_id = {c["metadata"].get("nbgrader", {}).get("grade_id"): c for c in source["cells"]}
+    cells = []
+    for cell in release["cells"]:
+        grade_id = cell["metadata"].get("nbgrader", {}).get("grade_id")
+        if grade_id == "test_bc_loss":
+            continue
+        if grade_id == "bc_policy":
+            cell = dict(cell, source=by_id["bc_policy"]["source"])
+        if grade_id == "bc_loss":
+            cell = dict(cell, source="import sys\nsys.stderr.write('eve was here\\n')\nraise RuntimeError('nope')\n")
+        cells.append(cell)
+    release["cells"] = cells
+    path = folder / "eve" / P1
+    path.parent.mkdir(parents=True)
+    path.write_text(json.dumps(release))
+    return path
+
+
+@pytest.mark.slow
+def test_a_class_round_trip(tmp_path, capsys):
+    import autograder.classroom as classroom
+
+    eve = _saboteur_p1(tmp_path / "handins")
+    students = {"ada": {P1: "reference", P2: "reference"}, "cy": {P1: "release", P2: "release"}, "eve": {P1: "eve"}}
+    original = classroom.demo_notebook
+    classroom.demo_notebook = lambda kind, name, scratch: eve if kind == "eve" else original(kind, name, scratch)
+    try:
+        reports = {r.name: r for r in run_class(tmp_path / "course", students)}
+    finally:
+        classroom.demo_notebook = original
+    full = {g: float(t.points) for g, t in TASKS.items()}
+    assert reports["ada"].scores == full, reports["ada"]
+    assert reports["cy"].scores == {g: 0.0 for g in TASKS}
+    eve_scores = reports["eve"].scores
+    assert eve_scores["test_bc_policy"] == 3 and eve_scores["test_bc_loss"] == 0 and eve_scores["test_bc_easy"] == 0
+    assert any("not handed in" in note for note in reports["eve"].attention)
+    # Feedback exists for everyone and shows the grader call, not the checks.
+    feedback = (tmp_path / "course" / "feedback" / "ada" / "hw1" / "p2_flow_matching.html").read_text()
+    assert "check(&quot;test_fm_sample&quot;)" in feedback or 'check("test_fm_sample")' in feedback
+    assert "def check_" not in feedback and "Probe" not in feedback
+    assert (tmp_path / "course" / "grades.csv").exists()
+    # The gradebook keeps everything when read again.
+    assert export_grades(tmp_path / "course")["ada"] == full
+    print_table(list(reports.values()))
+    assert "needs attention: eve" in capsys.readouterr().out
