@@ -41,7 +41,7 @@ test-fast: $(STAMP)
 	$(RUN) $(BIN)/python -m pytest -m "not slow" -q
 
 test-slow: $(STAMP)
-	$(RUN) $(BIN)/python -m pytest -m slow -q
+	$(RUN) $(BIN)/python -m pytest -m slow -q --durations=12
 
 bench: $(STAMP)
 	$(RUN) $(BIN)/python -m benchmarks.bench_env

@@ -5,8 +5,11 @@ exact text replacement, so the catalogue follows the source: an edit whose text 
 no longer found fails loudly instead of silently testing nothing.
 
 ``points`` lists only the tasks the entry changes; every other task keeps full marks.
-The end-to-end tasks (``test_bc_easy``, ``test_fm_hard``) are graded by behaviour: a
-mathematically wrong sampler that still flies keeps those points.
+The end-to-end tasks (``test_bc_easy``, ``test_fm_hard``) are graded by behaviour, so
+their expected points are what the measured runs gave: one Euler step too many or
+tau + dt already fails the hard course (about 460 of 750), while a missing clamp does
+not (the samples stayed inside [0, 1]); a mathematically wrong part that still flies
+keeps those points and loses only the points of its own task.
 """
 
 from __future__ import annotations
@@ -68,26 +71,26 @@ LOSS = "    return F.mse_loss(policy.model(x_t, states, t), velocity)\n"
 BUGS = [
     # -- sample ----------------------------------------------------------------
     _p2("off_by_one_loop", "fm_schedule", LOOP, "        for i in range(self.num_steps + 1):\n",
-        "one Euler step too many", test_fm_sample=2),
+        "one Euler step too many", test_fm_sample=2, test_fm_hard=0),
     _p2("tau_plus_dt", "fm_schedule", TAU, TAU.replace("i * dt", "(i + 1) * dt"),
         "queries the model one step late", test_fm_sample=3, test_fm_hard=0),
     _p2("missing_device", "fm_schedule", START, "        x = torch.randn(batch, self.action_dim)\n",
         "noise created on the default device", test_fm_sample=3),
     _p2("missing_clamp", "fm_schedule", END, "        return x\n",
-        "actions outside [0, 1] reach the environment", test_fm_sample=2, test_fm_hard=0),
+        "unclamped, but the samples stay inside [0, 1] in flight", test_fm_sample=2),
     _p2("clamp_every_step", "fm_schedule", STEP + END, STEP + "            x = x.clamp(0.0, 1.0)\n        return x\n",
         "clamps inside the loop", test_fm_sample=3),
     _p2("rand_start", "fm_schedule", START, START.replace("torch.randn", "torch.rand"),
         "starts from U(0, 1) instead of N(0, I)", test_fm_sample=3),
     # -- interpolate -----------------------------------------------------------
     _p2("rand_noise", "fm_schedule", NOISE, NOISE.replace("randn_like", "rand_like"),
-        "uniform noise in interpolate", test_fm_interpolate=2),
+        "uniform noise in interpolate", test_fm_interpolate=2, test_fm_hard=0),
     _p2("swapped_noise_and_data", "fm_schedule", LERP, "        x_t = t * noise + (1.0 - t) * x1\n",
         "tau = 1 is noise", test_fm_interpolate=1, test_fm_hard=0),
     _p2("velocity_sign", "fm_schedule", "        return x_t, x1 - noise\n", "        return x_t, noise - x1\n",
         "velocity points to the noise", test_fm_interpolate=2, test_fm_hard=0),
     _p2("shared_noise", "fm_schedule", NOISE, "        noise = torch.randn_like(x1[:1]).expand_as(x1)\n",
-        "one noise row for the whole batch", test_fm_interpolate=2),
+        "one noise row for the whole batch", test_fm_interpolate=2, test_fm_hard=0),
     _p2("noise_not_resampled", "fm_schedule", NOISE,
         "        if getattr(self, '_noise', None) is None or self._noise.shape != x1.shape:\n"
         "            self._noise = torch.randn_like(x1)\n        noise = self._noise\n",
@@ -98,14 +101,14 @@ BUGS = [
     _p2("fixed_tau", "fm_loss", LOSS_T, "    t = torch.full((actions.shape[0],), 0.5, device=actions.device)\n",
         "always tau = 0.5", test_fm_loss=2, test_fm_hard=0),
     _p2("one_tau_per_batch", "fm_loss", LOSS_T, "    t = torch.rand(1, device=actions.device).expand(actions.shape[0])\n",
-        "one tau for the whole batch", test_fm_loss=2),
+        "one tau for the whole batch", test_fm_loss=2, test_fm_hard=0),
     _p2("sum_not_mean", "fm_loss", LOSS, LOSS.replace("velocity)", "velocity, reduction='sum')"),
         "sums the squared errors", test_fm_loss=2),
     _p2("loss_against_x1", "fm_loss", LOSS, LOSS.replace("velocity)", "actions)"),
         "regresses the clean actions, not the velocity", test_fm_loss=2, test_fm_hard=0),
     # -- P1 --------------------------------------------------------------------
     _p1("no_sigmoid", "bc_policy", "            nn.Sigmoid(),\n", "",
-        "raw outputs", test_bc_policy=2, test_bc_easy=0),
+        "raw outputs (they happen to stay in range on easy)", test_bc_policy=2),
     _p1("two_layers", "bc_policy", "            nn.Linear(hidden_dim, hidden_dim),\n            nn.ReLU(),\n", "",
         "a 2-layer MLP", test_bc_policy=2),
     _p1("bc_sum_loss", "bc_loss", "F.mse_loss(policy(states), actions)",
