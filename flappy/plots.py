@@ -11,7 +11,7 @@ from collections import Counter
 import numpy as np
 import torch
 
-from flappy.env import DT, SPEED, FlappyEnv
+from flappy.env import FlappyEnv
 from flappy.layout import DIVIDER_HALF_HEIGHT, DOUBLE_GAP_HEIGHT, DOUBLE_GAP_OFFSET
 
 
@@ -230,8 +230,3 @@ def plot_num_steps(rows):
     ax.set_title("More Euler steps: better samples, slower policy")
     fig.tight_layout()
     return fig
-
-
-def time_per_step() -> float:
-    """Seconds of simulated time per environment step (for axis labels)."""
-    return DT * SPEED

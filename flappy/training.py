@@ -9,7 +9,6 @@ seed gives the same weights and the caller's RNG is left as it was.
 
 from __future__ import annotations
 
-import copy
 import math
 import time
 from dataclasses import dataclass, field
@@ -149,8 +148,3 @@ class _EMA:
     def copy_to(self, module: torch.nn.Module) -> None:
         for shadow, p in zip(self.shadow, module.parameters()):
             p.copy_(shadow)
-
-
-def clone(policy: torch.nn.Module) -> torch.nn.Module:
-    """An independent copy of a policy (for comparing variants of one trained model)."""
-    return copy.deepcopy(policy)

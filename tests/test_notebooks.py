@@ -54,6 +54,6 @@ def test_unfilled_release_runs_top_to_bottom_with_clear_errors(name, tmp_path):
     assert kinds <= {"NotImplementedError", "UnfilledBlank"}, errors
     assert "NotImplementedError" in kinds
     # A stub fails in the test cell right after it; later cells say which task they need.
-    assert all(str(cell_id).startswith("test_") for cell_id, ename in errors if ename == "NotImplementedError")
+    assert all(str(cell_id).startswith(("test_", "checks_")) for cell_id, ename in errors if ename == "NotImplementedError")
     last = notebook.cells[-1]
     assert last.cell_type == "markdown"  # the written answer is still there to fill in
