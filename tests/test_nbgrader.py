@@ -1,6 +1,8 @@
 """nbgrader end to end: generate, hand in, autograde, feedback, export, as instructors run it."""
 
 import json
+import re
+from html import unescape
 from pathlib import Path
 
 import pytest
@@ -53,9 +55,10 @@ def test_a_class_round_trip(tmp_path, capsys):
     assert eve_scores["test_bc_policy"] == 3 and eve_scores["test_bc_loss"] == 0 and eve_scores["test_bc_easy"] == 0
     assert any("not handed in" in note for note in reports["eve"].attention)
     # Feedback exists for everyone and shows the grader call, not the checks.
-    feedback = (tmp_path / "course" / "feedback" / "ada" / "hw1" / "p2_flow_matching.html").read_text()
-    assert "check(&quot;test_fm_sample&quot;)" in feedback or 'check("test_fm_sample")' in feedback
-    assert "def check_" not in feedback and "Probe" not in feedback
+    html = (tmp_path / "course" / "feedback" / "ada" / "hw1" / "p2_flow_matching.html").read_text()
+    feedback = unescape(re.sub(r"<[^>]+>", "", html))  # the code is syntax-highlighted span by span
+    assert 'check("test_fm_sample")' in feedback
+    assert "def check_" not in feedback and "Probe(" not in feedback
     assert (tmp_path / "course" / "grades.csv").exists()
     # The gradebook keeps everything when read again.
     assert export_grades(tmp_path / "course")["ada"] == full
