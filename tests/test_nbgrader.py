@@ -58,7 +58,8 @@ def test_a_class_round_trip(tmp_path, capsys):
     html = (tmp_path / "course" / "feedback" / "ada" / "hw1" / "p2_flow_matching.html").read_text()
     feedback = unescape(re.sub(r"<[^>]+>", "", html))  # the code is syntax-highlighted span by span
     assert 'check("test_fm_sample")' in feedback
-    assert "def check_" not in feedback and "Probe(" not in feedback
+    # The visible checks are in the notebook on purpose; the hidden ones (autograder/checks) must not be.
+    assert "def check_" not in feedback and "autograder.probes" not in feedback and "mark.points" not in feedback
     assert (tmp_path / "course" / "grades.csv").exists()
     # The gradebook keeps everything when read again.
     assert export_grades(tmp_path / "course")["ada"] == full
