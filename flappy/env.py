@@ -44,10 +44,10 @@ EXECUTE_STEPS = 10  # of which this many are executed before the policy is asked
 MAX_STEPS = 1000
 
 # Bump when anything below changes how an episode unfolds: it keys the demo cache.
-ENV_VERSION = 1
+ENV_VERSION = 2
 
 DT = 1.0 / 30.0
-GRAVITY = 1.0  # course heights per second squared
+GRAVITY = 1.5  # course heights per second squared
 KP = 30.0
 KD = 9.0
 MAX_THRUST = 2.0 * GRAVITY  # thrust acceleration is clipped to [0, MAX_THRUST]

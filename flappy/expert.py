@@ -25,8 +25,10 @@ from flappy.layout import Layout
 
 # The expert starts its move toward a double pipe's gap only when the pipe is this
 # close (in course units; 0.01 per step): before that the state cannot tell which
-# gap it will take.
-DOUBLE_COMMIT_DISTANCE = 0.295
+# gap it will take. It is late on purpose: 20 steps leave just enough time to reach a
+# gap, so a policy that spends its first chunk after the commitment between the two
+# gaps (one chunk executes 10 steps) can no longer reach either of them.
+DOUBLE_COMMIT_DISTANCE = 0.195
 # ... and ends the ramp this far before the pipe, so the bird settles in the gap.
 RAMP_END_DISTANCE = 0.12
 COMMIT_JUMP = 0.5  # fraction of the way to the gap the target moves at once
