@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed
 # nbgrader calls alembic through PATH, so the venv's bin goes first.
 RUN := PATH="$(CURDIR)/$(BIN):$$PATH" MPLBACKEND=Agg
 
-.PHONY: demo test test-fast test-slow bench bench-train bench-grade release solutions check-release venv clean
+.PHONY: demo test test-fast test-slow bench bench-train bench-marks bench-grade release solutions check-release venv clean
 
 venv: $(STAMP)
 
@@ -48,6 +48,9 @@ bench: $(STAMP)
 
 bench-train: $(STAMP)
 	$(RUN) $(BIN)/python -m benchmarks.bench_policies
+
+bench-marks: $(STAMP)
+	$(RUN) $(BIN)/python -m benchmarks.bench_pass_marks
 
 bench-grade: $(STAMP)
 	$(RUN) $(BIN)/python -m benchmarks.bench_grading

@@ -7,10 +7,13 @@ Run nbgrader from this folder (nbgrader reads the config of the working director
 """
 
 import os
+import sys
 
 c = get_config()  # noqa: F821 (provided by nbgrader)
 
 ROOT = os.path.dirname(os.path.abspath(__file__))
+if ROOT not in sys.path:
+    sys.path.insert(0, ROOT)
 
 c.CourseDirectory.root = ROOT
 c.CourseDirectory.course_id = "flow-matching-from-zero"
@@ -30,6 +33,16 @@ c.ClearSolutions.enforce_metadata = True
 c.Execute.timeout = 300
 c.Execute.interrupt_on_timeout = True
 c.Execute.allow_errors = True
+
+# A cell that kills its kernel must not cost the whole submission: the kernel is
+# restarted and the remaining cells (the hidden checks read the file) still run.
+from autograder.nbgrader_execute import RestartingExecute  # noqa: E402
+from nbconvert.preprocessors import ClearMetadataPreprocessor  # noqa: E402
+from nbgrader.preprocessors import (  # noqa: E402
+    AssignLatePenalties, CheckCellMetadata, IgnorePattern, LimitOutput, SaveAutoGrades)
+
+c.Autograde.autograde_preprocessors = [RestartingExecute, IgnorePattern, ClearMetadataPreprocessor, LimitOutput,
+                                       SaveAutoGrades, AssignLatePenalties, CheckCellMetadata]
 
 # A deleted or edited test cell is restored from the source before grading.
 c.OverwriteCells.add_missing_cells = True

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -21,6 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from autograder.bugs import ALL, SOURCE
+from flappy.course import make_course_folder, tool_env
 from autograder.tasks import P1, P2, TASKS
 
 REPO = Path(__file__).resolve().parent.parent
@@ -43,18 +43,9 @@ class StudentReport:
     attention: list = field(default_factory=list)  # what a person should look at
 
 
-def _env() -> dict:
-    env = dict(os.environ)
-    bin_dir = str(Path(sys.executable).parent)
-    env["PATH"] = bin_dir + os.pathsep + env.get("PATH", "")  # nbgrader runs alembic from PATH
-    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    env.setdefault("MPLBACKEND", "Agg")
-    return env
-
-
 def nbgrader(folder: Path, *args: str, timeout: int | None = None) -> subprocess.CompletedProcess:
     """Run one nbgrader command in the course ``folder``."""
-    return subprocess.run([sys.executable, "-m", "nbgrader", *args], cwd=folder, env=_env(), capture_output=True,
+    return subprocess.run([sys.executable, "-m", "nbgrader", *args], cwd=folder, env=tool_env(), capture_output=True,
                           text=True, timeout=timeout, stdin=subprocess.DEVNULL)
 
 
@@ -67,10 +58,7 @@ def make_course(folder: Path) -> None:
     """A fresh course folder with the assignment generated and in its gradebook."""
     if folder.exists():
         shutil.rmtree(folder)
-    (folder / "source").mkdir(parents=True)
-    shutil.copy(REPO / "nbgrader_config.py", folder)
-    shutil.copytree(SOURCE, folder / "source" / ASSIGNMENT)
-    _checked(nbgrader(folder, "generate_assignment", ASSIGNMENT, "--force"), "generate_assignment")
+    make_course_folder(folder)
 
 
 def hand_in(folder: Path, student: str, notebooks: dict[str, Path]) -> None:

@@ -8,7 +8,6 @@ with :func:`flappy.notebook_loader.load_notebook` and runs the task's checks.
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 import tempfile
@@ -16,8 +15,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from autograder.tasks import CHECKS_DIR, TASKS, Task, tasks_of
+from flappy.course import tool_env
 
-REPO = Path(__file__).resolve().parent.parent
 
 
 @dataclass
@@ -33,14 +32,6 @@ class TaskResult:
         return {"points": self.points, "max_points": self.max_points, "messages": self.messages}
 
 
-def _env() -> dict:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    env.setdefault("MPLBACKEND", "Agg")
-    env["PYTHONWARNINGS"] = "ignore"
-    return env
-
-
 def grade_task(task: Task, notebook: Path) -> TaskResult:
     """Run the checks of ``task`` on ``notebook`` in a fresh process; never raises for bad student code."""
     notebook = Path(notebook).resolve()
@@ -52,7 +43,7 @@ def grade_task(task: Task, notebook: Path) -> TaskResult:
             "-c", str(CHECKS_DIR / "pytest.ini"), f"--notebook={notebook}", f"--report={report}",
         ]
         try:
-            done = subprocess.run(command, cwd=tmp, env=_env(), capture_output=True, text=True,
+            done = subprocess.run(command, cwd=tmp, env=tool_env(PYTHONWARNINGS="ignore"), capture_output=True, text=True,
                                   timeout=task.timeout, stdin=subprocess.DEVNULL)
         except subprocess.TimeoutExpired:
             return TaskResult(task.grade_id, 0.0, task.points,

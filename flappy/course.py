@@ -26,27 +26,42 @@ ASSIGNMENT = "hw1"
 NOTEBOOKS = ("p1_behaviour_cloning.ipynb", "p2_flow_matching.ipynb")
 
 
-def _env() -> dict:
+def tool_env(**extra: str) -> dict:
+    """Environment for the kit's subprocesses (nbgrader, kernels, grader processes).
+
+    The running interpreter's bin folder goes first on PATH, because nbgrader creates
+    its gradebook through ``alembic`` found there; the kit goes on PYTHONPATH, so a
+    kernel started in a course folder imports ``flappy`` and ``autograder``.
+    """
     env = dict(os.environ)
-    # nbgrader creates its gradebook through alembic, found on PATH.
     env["PATH"] = str(Path(sys.executable).parent) + os.pathsep + env.get("PATH", "")
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     env.setdefault("MPLBACKEND", "Agg")
+    env.update(extra)
     return env
+
+
+def make_course_folder(folder: Path, root: Path = ROOT) -> subprocess.CompletedProcess:
+    """Copy ``nbgrader_config.py`` and ``source/`` into ``folder`` and run ``nbgrader generate_assignment``."""
+    (folder / "source").mkdir(parents=True, exist_ok=True)
+    shutil.copy(root / "nbgrader_config.py", folder)
+    shutil.copytree(root / "source" / ASSIGNMENT, folder / "source" / ASSIGNMENT,
+                    ignore=shutil.ignore_patterns(".ipynb_checkpoints", "__pycache__"))
+    done = subprocess.run(
+        [sys.executable, "-m", "nbgrader", "generate_assignment", ASSIGNMENT, "--force"],
+        cwd=folder, env=tool_env(), capture_output=True, text=True, stdin=subprocess.DEVNULL,
+    )
+    if done.returncode != 0:
+        raise RuntimeError(f"nbgrader generate_assignment failed (exit {done.returncode}):\n"
+                           f"{done.stdout[-2000:]}\n{done.stderr[-3000:]}")
+    return done
 
 
 def generate_release(root: Path = ROOT) -> dict[str, dict]:
     """Run ``nbgrader generate_assignment`` on a copy of the course; ``{name: notebook json}``."""
     with tempfile.TemporaryDirectory() as tmp:
         course = Path(tmp)
-        shutil.copy(root / "nbgrader_config.py", course)
-        shutil.copytree(root / "source" / ASSIGNMENT, course / "source" / ASSIGNMENT,
-                        ignore=shutil.ignore_patterns(".ipynb_checkpoints", "__pycache__"))
-        done = subprocess.run(
-            [sys.executable, "-m", "nbgrader", "generate_assignment", ASSIGNMENT, "--force"],
-            cwd=course, env=_env(), capture_output=True, text=True,
-        )
-        if done.returncode != 0:
-            raise RuntimeError(f"nbgrader generate_assignment failed:\n{done.stdout}\n{done.stderr}")
+        make_course_folder(course, root)
         out = course / "release" / ASSIGNMENT
         return {name: json.loads((out / name).read_text()) for name in NOTEBOOKS}
 
