@@ -7,6 +7,10 @@ builds a course folder beside nothing of the instructor's (a copy of
 runs ``nbgrader autograde`` (one student at a time, so one bad submission cannot
 stop the others), ``generate_feedback`` and ``export``, and prints the grade table
 and the submissions that need a person's attention.
+
+Exit status 0 when nbgrader graded every hand-in (notes such as a restarted kernel
+or a missing notebook are printed, not failures); 3 when some hand-in could not be
+graded at all, so the gradebook lacks its grades.
 """
 
 from __future__ import annotations
@@ -82,19 +86,28 @@ def demo_notebook(kind: str, name: str, scratch: Path) -> Path:
     return submission.write(scratch / kind)
 
 
-def autograde(folder: Path, students: list[str], timeout: int = 1800) -> dict[str, list[str]]:
-    """``nbgrader autograde`` student by student; what went wrong for each, from the logs."""
+UNGRADED = "not graded: "  # how a note starts when the gradebook lacks this student's grades
+
+
+def autograde(folder: Path, students: list[str], timeout: int = 1800,
+              cell_timeout: int | None = None) -> dict[str, list[str]]:
+    """``nbgrader autograde`` student by student; what went wrong for each, from the logs.
+
+    ``cell_timeout`` overrides ``Execute.timeout`` of ``nbgrader_config.py`` (seconds per cell).
+    """
     attention: dict[str, list[str]] = {}
+    extra = [f"--Execute.timeout={cell_timeout}"] if cell_timeout else []
     for student in students:
         notes = []
         try:
-            done = nbgrader(folder, "autograde", ASSIGNMENT, "--student", student, "--force", timeout=timeout)
+            done = nbgrader(folder, "autograde", ASSIGNMENT, "--student", student, "--force", *extra,
+                            timeout=timeout)
         except subprocess.TimeoutExpired:
-            attention[student] = [f"autograde did not finish within {timeout} s"]
+            attention[student] = [f"{UNGRADED}autograde did not finish within {timeout} s"]
             continue
         log = done.stdout + done.stderr
         if done.returncode != 0:
-            notes.append(f"autograde exited with status {done.returncode}")
+            notes.append(f"{UNGRADED}autograde exited with status {done.returncode}")
         for line in log.splitlines():
             lowered = line.lower()
             if "| ERROR]" in line or ("| WARNING]" in line and ("timeout" in lowered or "kernel" in lowered)):
@@ -125,14 +138,15 @@ def export_grades(folder: Path) -> dict[str, dict[str, float]]:
     return grades
 
 
-def run_class(folder: Path, students: dict[str, dict[str, str]], feedback: bool = True) -> list[StudentReport]:
+def run_class(folder: Path, students: dict[str, dict[str, str]], feedback: bool = True,
+              cell_timeout: int | None = None) -> list[StudentReport]:
     """The whole round: course, hand-ins, autograde, feedback, export. Returns a report per student."""
     folder = folder.resolve()
     make_course(folder)
     scratch = folder / "scratch"
     for student, kinds in students.items():
         hand_in(folder, student, {name: demo_notebook(kind, name, scratch) for name, kind in kinds.items()})
-    attention = autograde(folder, list(students))
+    attention = autograde(folder, list(students), cell_timeout=cell_timeout)
     if feedback:
         done = nbgrader(folder, "generate_feedback", ASSIGNMENT, "--force")
         if done.returncode != 0:
@@ -174,12 +188,21 @@ def main(argv=None) -> int:
     parser.add_argument("--folder", type=Path, default=REPO / "demo_class")
     parser.add_argument("--students", default=",".join(DEMO_STUDENTS), help="comma-separated demo students")
     parser.add_argument("--json", action="store_true", help="end with the grades as one line of JSON")
+    parser.add_argument("--cell-timeout", type=int, default=None,
+                        help="seconds a notebook cell may run (default: Execute.timeout of nbgrader_config.py)")
     args = parser.parse_args(argv)
+    unknown = [name for name in args.students.split(",") if name and name not in DEMO_STUDENTS]
+    if unknown:
+        parser.error(f"unknown demo student(s) {', '.join(unknown)}: choose from {', '.join(DEMO_STUDENTS)}")
     chosen = {name: DEMO_STUDENTS[name] for name in args.students.split(",") if name}
-    reports = run_class(args.folder, chosen)
+    reports = run_class(args.folder, chosen, cell_timeout=args.cell_timeout)
     print_table(reports)
     if args.json:
         print(json.dumps({r.name: {"scores": r.scores, "attention": r.attention} for r in reports}))
+    ungraded = [r.name for r in reports if any(note.startswith(UNGRADED) for note in r.attention)]
+    if ungraded:
+        print(f"nbgrader could not grade every submission of: {', '.join(ungraded)}", file=sys.stderr)
+        return 3
     return 0
 
 

@@ -65,3 +65,48 @@ def test_a_class_round_trip(tmp_path, capsys):
     assert export_grades(tmp_path / "course")["ada"] == full
     print_table(list(reports.values()))
     assert "needs attention: eve" in capsys.readouterr().out
+
+
+def _hanging_and_dying_p1(folder: Path) -> Path:
+    """A P1 hand-in with both answers right, then a cell that never ends and one that kills its kernel."""
+    source = json.loads((ROOT / "source" / "hw1" / P1).read_text())
+    release = json.loads((ROOT / "release" / "hw1" / P1).read_text())
+    by_id = {c["metadata"].get("nbgrader", {}).get("grade_id"): c for c in source["cells"]}
+    cells = []
+    for cell in release["cells"]:
+        grade_id = cell["metadata"].get("nbgrader", {}).get("grade_id")
+        if grade_id in ("bc_policy", "bc_loss"):
+            cell = dict(cell, source=by_id[grade_id]["source"])
+        cells.append(cell)
+        if grade_id == "test_bc_loss":
+            for code in ("while True:\n    pass\n", "import os\nos._exit(1)\n"):
+                cells.append({"cell_type": "code", "metadata": {}, "execution_count": None, "outputs": [],
+                              "source": code})
+    release["cells"] = cells
+    path = folder / "vic" / P1
+    path.parent.mkdir(parents=True)
+    path.write_text(json.dumps(release))
+    return path
+
+
+@pytest.mark.slow
+def test_a_hanging_cell_and_a_dead_kernel_cost_only_their_own_cells(tmp_path, capsys):
+    """Stock nbgrader drops a whole submission whose kernel dies; here the kernel is restarted and the
+    hidden checks, which read the file, grade everything the student wrote."""
+    import autograder.classroom as classroom
+
+    vic = _hanging_and_dying_p1(tmp_path / "handins")
+    original = classroom.demo_notebook
+    classroom.demo_notebook = lambda kind, name, scratch: vic if kind == "vic" else original(kind, name, scratch)
+    try:
+        (report,) = run_class(tmp_path / "course", {"vic": {P1: "vic"}}, cell_timeout=20)
+    finally:
+        classroom.demo_notebook = original
+    p1_tasks = {g: float(t.points) for g, t in TASKS.items() if t.notebook == P1}
+    assert {g: report.scores[g] for g in p1_tasks} == p1_tasks, report
+    assert any("Kernel died in cell" in note for note in report.attention), report.attention
+    assert any("Timeout" in note or "timeout" in note for note in report.attention), report.attention
+    assert not any(note.startswith(classroom.UNGRADED) for note in report.attention), report.attention
+    graded = json.loads((tmp_path / "course" / "autograded" / "vic" / "hw1" / P1).read_text())
+    errors = [o.get("ename") for c in graded["cells"] for o in c.get("outputs", []) if o["output_type"] == "error"]
+    assert "DeadKernelError" in errors
