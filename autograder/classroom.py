@@ -34,7 +34,7 @@ ASSIGNMENT = "hw1"
 # Demo students: which notebook each hands in (a catalogue entry, the reference, or the blank release).
 DEMO_STUDENTS = {
     "ada": {P1: "reference", P2: "reference"},
-    "bo": {P1: "bc_sum_loss", P2: "tau_plus_dt"},
+    "bo": {P1: "bc_sum_loss", P2: "rand_vs_randn_tau"},
     "cy": {P1: "release", P2: "release"},
     "di": {P1: "no_sigmoid"},  # P2 never handed in
 }

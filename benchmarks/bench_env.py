@@ -9,13 +9,12 @@ benchmarks/RESULTS.md.
 from __future__ import annotations
 
 import argparse
-import statistics
 import time
 
 import numpy as np
 import torch
 
-from benchmarks.results import machine_line, write_section
+from benchmarks.results import machine_line, median_row, write_section
 from flappy import Expert, FlappyEnv, evaluate
 
 
@@ -59,16 +58,12 @@ def main() -> None:
     expert_times = [timed(lambda: evaluate(Expert(0), "hard", 50, progress=False)) for _ in range(args.repeats)]
     dummy = DummyTorchPolicy()
     dummy_times = [timed(lambda: evaluate(dummy, "hard", 50, progress=False)) for _ in range(args.repeats)]
-    med = statistics.median
     rows = [
         "| measure | median | runs |",
         "|---|---|---|",
-        f"| one env, steps per second (expert re-planning every 10 steps) | {med(rates):,.0f} | "
-        + ", ".join(f"{r:,.0f}" for r in rates) + " |",
-        f"| `evaluate`, 50 hard episodes, expert (target ≤ 2 s) | {med(expert_times):.2f} s | "
-        + ", ".join(f"{t:.2f}" for t in expert_times) + " |",
-        f"| `evaluate`, 50 hard episodes, dummy torch MLP | {med(dummy_times):.2f} s | "
-        + ", ".join(f"{t:.2f}" for t in dummy_times) + " |",
+        median_row("one env, steps per second (expert re-planning every 10 steps)", rates, "{:,.0f}"),
+        median_row("`evaluate`, 50 hard episodes, expert (target ≤ 2 s)", expert_times, "{:.2f}", " s"),
+        median_row("`evaluate`, 50 hard episodes, dummy torch MLP", dummy_times, "{:.2f}", " s"),
     ]
     body = "\n".join([machine_line(), "", "Command: `make bench` (`python -m benchmarks.bench_env`).", "", *rows])
     write_section("Environment", body)

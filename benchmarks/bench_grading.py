@@ -10,7 +10,6 @@ the standalone grader (``python -m autograder``) on the same notebooks; writes t
 from __future__ import annotations
 
 import argparse
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -19,7 +18,7 @@ from pathlib import Path
 
 from autograder.classroom import autograde, hand_in, make_course
 from autograder.tasks import P1, P2
-from benchmarks.results import machine_line, write_section
+from benchmarks.results import machine_line, median_row, write_section
 
 SOURCE = Path(__file__).resolve().parent.parent / "source" / "hw1"
 
@@ -43,7 +42,6 @@ def main() -> None:
         subprocess.run([sys.executable, "-m", "autograder", str(SOURCE / P1), str(SOURCE / P2)], check=True,
                        capture_output=True)
         standalone_times.append(time.perf_counter() - start)
-    med = statistics.median
     body = "\n".join([
         machine_line(),
         "",
@@ -51,10 +49,9 @@ def main() -> None:
         "",
         "| one submission, both notebooks | median | runs | target |",
         "|---|---|---|---|",
-        f"| `nbgrader autograde` (executes the notebooks, then the hidden checks) | {med(nbgrader_times):.0f} s | "
-        + ", ".join(f"{t:.0f}" for t in nbgrader_times) + " | ≤ 300 s (aim 180) |",
-        f"| `python -m autograder` (hidden checks only) | {med(standalone_times):.0f} s | "
-        + ", ".join(f"{t:.0f}" for t in standalone_times) + " | — |",
+        median_row("`nbgrader autograde` (executes the notebooks, then the hidden checks)", nbgrader_times, "{:.0f}",
+                   " s", "≤ 300 s (aim 180)"),
+        median_row("`python -m autograder` (hidden checks only)", standalone_times, "{:.0f}", " s", "—"),
     ])
     write_section("Grading", body)
     print(body)

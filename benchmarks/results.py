@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import platform
 import re
+import statistics
 from datetime import date
 from pathlib import Path
 
@@ -21,6 +22,13 @@ def machine_line() -> str:
         f"Measured {date.today().isoformat()} on {os.cpu_count()} CPU cores, Python {platform.python_version()}, "
         f"torch {torch.__version__} ({torch.get_num_threads()} threads)."
     )
+
+
+def median_row(label: str, values, fmt: str = "{:.2f}", unit: str = "", *extra: str) -> str:
+    """One table row ``| label | median | run, run, ... | extra... |`` of repeated measurements."""
+    runs = ", ".join(fmt.format(v) for v in values)
+    cells = [label, fmt.format(statistics.median(values)) + unit, runs, *extra]
+    return "| " + " | ".join(cells) + " |"
 
 
 def write_section(title: str, body: str) -> None:
