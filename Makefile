@@ -37,11 +37,15 @@ check-release: $(STAMP)
 
 test: test-fast test-slow
 
+# Two pytest workers, one torch thread each: the slow tests are many small trainings and
+# grader processes, which share two cores better this way than one worker with two threads.
+PYTEST := OMP_NUM_THREADS=1 $(BIN)/python -m pytest -n 2
+
 test-fast: $(STAMP)
-	$(RUN) $(BIN)/python -m pytest -m "not slow" -q
+	$(RUN) $(PYTEST) -m "not slow" -q
 
 test-slow: $(STAMP)
-	$(RUN) $(BIN)/python -m pytest -m slow -q --durations=12
+	$(RUN) $(PYTEST) -m slow -q --durations=12
 
 bench: $(STAMP)
 	$(RUN) $(BIN)/python -m benchmarks.bench_env

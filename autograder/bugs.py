@@ -94,7 +94,8 @@ BUGS = [
     _p2("noise_not_resampled", "fm_schedule", NOISE,
         "        if getattr(self, '_noise', None) is None or self._noise.shape != x1.shape:\n"
         "            self._noise = torch.randn_like(x1)\n        noise = self._noise\n",
-        "the same noise on every call", test_fm_interpolate=2),
+        "the same noise on every call: the policy learns one noise's path only", test_fm_interpolate=2,
+        test_fm_hard=0),
     # -- loss ------------------------------------------------------------------
     _p2("rand_vs_randn_tau", "fm_loss", LOSS_T, LOSS_T.replace("torch.rand(", "torch.randn("),
         "tau drawn from N(0, 1)", test_fm_loss=2, test_fm_hard=0),

@@ -25,10 +25,13 @@ def _behaviour_key(defs, config, seed: int) -> str:
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(1234)
         x1, t = torch.rand(64, 20), torch.rand(64)
-        x_t, velocity = defs.FlowMatchingSchedule().interpolate(x1, t)
+        schedule = defs.FlowMatchingSchedule()
+        # Twice on one schedule: a schedule that keeps its first noise trains differently.
+        first = schedule.interpolate(x1, t)
+        second = schedule.interpolate(x1, t)
         policy = FlowMatchingPolicy(defs.FlowMatchingSchedule(), make_velocity_net())
         loss = defs.flow_matching_loss(policy, torch.rand(64, 4), x1)
-    for value in (x_t, velocity, loss):
+    for value in (*first, *second, loss):
         digest.update(torch.round(value.detach().double() * 1e4).to(torch.int64).numpy().tobytes())
     return digest.hexdigest()[:20]
 

@@ -6,10 +6,26 @@ import pytest
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 
+def shared_tmp(tmp_path_factory):
+    """A folder of this test run that every pytest-xdist worker sees (the worker's own one without xdist)."""
+    run = os.environ.get("PYTEST_XDIST_TESTRUNUID")
+    base = tmp_path_factory.getbasetemp()
+    if not run:
+        return base
+    folder = base.parent / f"shared-{run}"
+    folder.mkdir(exist_ok=True)
+    return folder
+
+
+@pytest.fixture(scope="session")
+def run_tmp_path(tmp_path_factory):
+    return shared_tmp(tmp_path_factory)
+
+
 @pytest.fixture(autouse=True)
 def _private_cache(tmp_path_factory, monkeypatch):
-    """Demonstrations go to a cache folder of the test session, never the user's."""
-    monkeypatch.setenv("FLAPPY_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "flappy-cache"))
+    """Demonstrations go to a cache folder of the test run, never the user's."""
+    monkeypatch.setenv("FLAPPY_CACHE_DIR", str(shared_tmp(tmp_path_factory) / "flappy-cache"))
 
 
 def constant_chunk(column_fn):

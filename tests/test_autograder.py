@@ -114,8 +114,8 @@ def test_catalogue_on_the_quick_tasks(submission, tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("submission", BUGS + CORRECT_VARIANTS, ids=lambda s: s.name)
-def test_catalogue_end_to_end(submission, tmp_path, tmp_path_factory, monkeypatch):
-    monkeypatch.setenv("AUTOGRADER_TRAIN_CACHE", str(tmp_path_factory.getbasetemp() / "grader-training"))
+def test_catalogue_end_to_end(submission, tmp_path, run_tmp_path, monkeypatch):
+    monkeypatch.setenv("AUTOGRADER_TRAIN_CACHE", str(run_tmp_path / "grader-training"))
     path = submission.write(tmp_path)
     slow = [t.grade_id for t in tasks_of(submission.notebook) if t.grade_id not in QUICK]
     results = grade_notebook(path, slow)

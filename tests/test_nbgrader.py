@@ -13,27 +13,38 @@ from autograder.tasks import P1, P2, TASKS
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def _saboteur_p1(folder: Path) -> Path:
-    """A P1 hand-in whose Task 1 is right, whose Task 2 cell writes to stderr and raises, and which
-    deleted the test cell of Task 2."""
+def _edited_release_p1(path: Path, edit) -> Path:
+    """The P1 release with each cell replaced by ``edit(cell, grade_id, source_cells_by_id)`` (a list of cells)."""
     source = json.loads((ROOT / "source" / "hw1" / P1).read_text())
     release = json.loads((ROOT / "release" / "hw1" / P1).read_text())
     by_id = {c["metadata"].get("nbgrader", {}).get("grade_id"): c for c in source["cells"]}
     cells = []
     for cell in release["cells"]:
-        grade_id = cell["metadata"].get("nbgrader", {}).get("grade_id")
-        if grade_id == "test_bc_loss":
-            continue
-        if grade_id == "bc_policy":
-            cell = dict(cell, source=by_id["bc_policy"]["source"])
-        if grade_id == "bc_loss":
-            cell = dict(cell, source="import sys\nsys.stderr.write('eve was here\\n')\nraise RuntimeError('nope')\n")
-        cells.append(cell)
+        cells += edit(cell, cell["metadata"].get("nbgrader", {}).get("grade_id"), by_id)
     release["cells"] = cells
-    path = folder / "eve" / P1
     path.parent.mkdir(parents=True)
     path.write_text(json.dumps(release))
     return path
+
+
+def _code_cell(source: str) -> dict:
+    return {"cell_type": "code", "metadata": {}, "execution_count": None, "outputs": [], "source": source}
+
+
+def _saboteur_p1(folder: Path) -> Path:
+    """A P1 hand-in whose Task 1 is right, whose Task 2 cell writes to stderr and raises, and which
+    deleted the test cell of Task 2."""
+
+    def edit(cell, grade_id, by_id):
+        if grade_id == "test_bc_loss":
+            return []
+        if grade_id == "bc_policy":
+            return [dict(cell, source=by_id["bc_policy"]["source"])]
+        if grade_id == "bc_loss":
+            return [dict(cell, source="import sys\nsys.stderr.write('eve was here\\n')\nraise RuntimeError('nope')\n")]
+        return [cell]
+
+    return _edited_release_p1(folder / "eve" / P1, edit)
 
 
 @pytest.mark.slow
@@ -69,24 +80,15 @@ def test_a_class_round_trip(tmp_path, capsys):
 
 def _hanging_and_dying_p1(folder: Path) -> Path:
     """A P1 hand-in with both answers right, then a cell that never ends and one that kills its kernel."""
-    source = json.loads((ROOT / "source" / "hw1" / P1).read_text())
-    release = json.loads((ROOT / "release" / "hw1" / P1).read_text())
-    by_id = {c["metadata"].get("nbgrader", {}).get("grade_id"): c for c in source["cells"]}
-    cells = []
-    for cell in release["cells"]:
-        grade_id = cell["metadata"].get("nbgrader", {}).get("grade_id")
+
+    def edit(cell, grade_id, by_id):
         if grade_id in ("bc_policy", "bc_loss"):
-            cell = dict(cell, source=by_id[grade_id]["source"])
-        cells.append(cell)
+            return [dict(cell, source=by_id[grade_id]["source"])]
         if grade_id == "test_bc_loss":
-            for code in ("while True:\n    pass\n", "import os\nos._exit(1)\n"):
-                cells.append({"cell_type": "code", "metadata": {}, "execution_count": None, "outputs": [],
-                              "source": code})
-    release["cells"] = cells
-    path = folder / "vic" / P1
-    path.parent.mkdir(parents=True)
-    path.write_text(json.dumps(release))
-    return path
+            return [cell, _code_cell("while True:\n    pass\n"), _code_cell("import os\nos._exit(1)\n")]
+        return [cell]
+
+    return _edited_release_p1(folder / "vic" / P1, edit)
 
 
 @pytest.mark.slow
