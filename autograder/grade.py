@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from autograder.tasks import CHECKS_DIR, TASKS, Task, tasks_of
+from autograder.thresholds import GRADER_THREADS
 from flappy.course import tool_env
 
 
@@ -32,6 +33,11 @@ class TaskResult:
         return {"points": self.points, "max_points": self.max_points, "messages": self.messages}
 
 
+def _grader_env() -> dict:
+    threads = str(GRADER_THREADS)
+    return tool_env(PYTHONWARNINGS="ignore", OMP_NUM_THREADS=threads, MKL_NUM_THREADS=threads)
+
+
 def grade_task(task: Task, notebook: Path) -> TaskResult:
     """Run the checks of ``task`` on ``notebook`` in a fresh process; never raises for bad student code."""
     notebook = Path(notebook).resolve()
@@ -43,7 +49,7 @@ def grade_task(task: Task, notebook: Path) -> TaskResult:
             "-c", str(CHECKS_DIR / "pytest.ini"), f"--notebook={notebook}", f"--report={report}",
         ]
         try:
-            done = subprocess.run(command, cwd=tmp, env=tool_env(PYTHONWARNINGS="ignore"), capture_output=True, text=True,
+            done = subprocess.run(command, cwd=tmp, env=_grader_env(), capture_output=True, text=True,
                                   timeout=task.timeout, stdin=subprocess.DEVNULL)
         except subprocess.TimeoutExpired:
             return TaskResult(task.grade_id, 0.0, task.points,

@@ -23,6 +23,11 @@ def pytest_addoption(parser):
 
 def pytest_configure(config):
     config.addinivalue_line("markers", "points(n): points this check is worth")
+    import torch
+
+    from autograder.thresholds import GRADER_THREADS
+
+    torch.set_num_threads(GRADER_THREADS)  # the same numbers on every machine (see thresholds.py)
 
 
 @pytest.fixture(scope="session")

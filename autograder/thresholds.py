@@ -25,3 +25,11 @@ BC_EASY_MIN_MEAN = 900.0
 
 FM_HARD_TRAIN = replace(FM_TRAIN, steps=1500)
 FM_HARD_MIN_MEAN = 750.0
+
+# Grader processes compute with this many torch threads, whatever the machine. Float
+# sums come out in a different order with another thread count, so a training would
+# end in slightly different weights, and a submission near a pass mark could pass on
+# one machine and fail on another. One thread also lets a course grade several
+# submissions side by side without the processes fighting over cores.
+GRADER_THREADS = 1
+

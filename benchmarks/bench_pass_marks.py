@@ -3,7 +3,7 @@
     python -m benchmarks.bench_pass_marks [--seeds 0 1 2]
 
 Trains with the reference blanks exactly as the graded tasks do (flow matching for
-``FM_HARD_TRAIN`` steps, BC with the notebook's budget), evaluates on the grading
+``FM_HARD_TRAIN`` steps, BC with the notebook's budget, ``GRADER_THREADS`` torch threads), evaluates on the grading
 courses (``EVAL_SEED``), and writes the "Pass marks" section of benchmarks/RESULTS.md:
 the reference, and the failing alternatives a pass mark has to stay above (one Euler
 step, which collapses to the mean, and BC on the hard course).
@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import argparse
 import statistics
+
+import torch
 
 from autograder import thresholds
 from benchmarks.results import machine_line, write_section
@@ -24,6 +26,7 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     args = parser.parse_args()
+    torch.set_num_threads(thresholds.GRADER_THREADS)  # as the grader computes
     p1 = load_notebook(recipes.reference_notebook(recipes.P1_NOTEBOOK))
     p2 = load_notebook(recipes.reference_notebook(recipes.P2_NOTEBOOK))
     seed = thresholds.EVAL_SEED
