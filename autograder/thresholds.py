@@ -2,11 +2,12 @@
 
 Each pass mark sits well below what the reference reaches and well above what the
 failing alternatives reach. Measured on 2 CPU cores with ``make bench-marks`` (50
-episodes, evaluation seed 1; the table is in benchmarks/RESULTS.md, "Pass marks"):
+episodes, evaluation seed 1, ``GRADER_THREADS`` torch threads; the table is in
+benchmarks/RESULTS.md, "Pass marks"):
 
-* ``test_fm_hard`` — the reference trained for 1500 steps: 930, 929 and 956 for
+* ``test_fm_hard`` — the reference trained for 1500 steps: 931, 943 and 929 for
   training seeds 0, 1, 2 (grading uses seed 0). The same networks sampled with one
-  Euler step, which collapses to the mean: 268, 214, 300; BC on hard: 252 to 272.
+  Euler step, which collapses to the mean: 252, 211, 275; BC on hard: 252 to 272.
   Pass mark 750.
 * ``test_bc_easy`` — BC with the reference blanks: 1000 for every seed; pass mark 900.
 

@@ -17,9 +17,8 @@ import statistics
 import torch
 
 from autograder import thresholds
-from benchmarks.results import machine_line, write_section
+from benchmarks.results import machine_line, reference_blanks, write_section
 from flappy import evaluate, recipes
-from flappy.notebook_loader import load_notebook
 
 
 def main() -> None:
@@ -27,8 +26,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     args = parser.parse_args()
     torch.set_num_threads(thresholds.GRADER_THREADS)  # as the grader computes
-    p1 = load_notebook(recipes.reference_notebook(recipes.P1_NOTEBOOK))
-    p2 = load_notebook(recipes.reference_notebook(recipes.P2_NOTEBOOK))
+    p1, p2 = reference_blanks()
     seed = thresholds.EVAL_SEED
     rows = {"fm": [], "fm1": [], "bc_hard": [], "bc_easy": []}
     for train_seed in args.seeds:

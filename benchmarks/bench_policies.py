@@ -13,17 +13,15 @@ import argparse
 import statistics
 import time
 
-from benchmarks.results import machine_line, write_section
+from benchmarks.results import machine_line, reference_blanks, write_section
 from flappy import evaluate, recipes
-from flappy.notebook_loader import load_notebook
 
 
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     args = parser.parse_args()
-    p1 = load_notebook(recipes.reference_notebook(recipes.P1_NOTEBOOK))
-    p2 = load_notebook(recipes.reference_notebook(recipes.P2_NOTEBOOK))
+    p1, p2 = reference_blanks()
     rows = []
     for seed in args.seeds:
         row = {"seed": seed}
