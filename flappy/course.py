@@ -41,7 +41,7 @@ def tool_env(**extra: str) -> dict:
     return env
 
 
-def make_course_folder(folder: Path, root: Path = ROOT) -> subprocess.CompletedProcess:
+def make_course_folder(folder: Path, root: Path = ROOT) -> None:
     """Copy ``nbgrader_config.py`` and ``source/`` into ``folder`` and run ``nbgrader generate_assignment``."""
     (folder / "source").mkdir(parents=True, exist_ok=True)
     shutil.copy(root / "nbgrader_config.py", folder)
@@ -54,7 +54,6 @@ def make_course_folder(folder: Path, root: Path = ROOT) -> subprocess.CompletedP
     if done.returncode != 0:
         raise RuntimeError(f"nbgrader generate_assignment failed (exit {done.returncode}):\n"
                            f"{done.stdout[-2000:]}\n{done.stderr[-3000:]}")
-    return done
 
 
 def generate_release(root: Path = ROOT) -> dict[str, dict]:

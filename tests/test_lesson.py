@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from flappy import Expert, FlappyEnv, evaluate
+from flappy.env import ACTION_CHUNK, DT, EXECUTE_STEPS, SPEED
 from flappy.expert import DOUBLE_COMMIT_DISTANCE
 
 
@@ -24,16 +25,20 @@ def test_in_easy_mode_the_midpoint_is_the_gap(midpoint_policy):
 
 
 
+STEP = SPEED * DT  # course units flown per step
+# Pipes stand a whole number of queries apart, so a query falls just before the commitment.
+COMMIT_QUERY = round(DOUBLE_COMMIT_DISTANCE + STEP / 2, 2)
+
+
 def _hesitating_policy(head_start, switch_at):
     """Aims at the midpoint (+ ``head_start`` toward the upper gap) from the commitment until
     the pipe is ``switch_at`` away, then straight at the upper gap: a late escape at full thrust."""
-    commit_query = round(DOUBLE_COMMIT_DISTANCE + 0.005, 2)
-    ahead = 0.01 * np.arange(1, 21)
+    ahead = STEP * np.arange(1, ACTION_CHUNK + 1)
 
     def policy(states):
         mid = ((states[:, 1] + states[:, 2]) / 2)[:, None]
         distance = states[:, :1] - ahead[None]
-        hesitate = np.where(distance < commit_query, mid + head_start, mid)
+        hesitate = np.where(distance < COMMIT_QUERY, mid + head_start, mid)
         return np.where(distance > switch_at, hesitate, states[:, 1:2]).astype(np.float32)
 
     return policy
@@ -42,14 +47,13 @@ def _hesitating_policy(head_start, switch_at):
 @pytest.mark.parametrize("head_start", [0.0, 0.04, 0.08])
 def test_one_chunk_spent_between_the_gaps_is_too_late_to_escape(head_start):
     """The next query comes 10 steps after the commitment: by then neither gap can be reached."""
-    switch_at = round(DOUBLE_COMMIT_DISTANCE + 0.005, 2) - 0.1
+    switch_at = COMMIT_QUERY - EXECUTE_STEPS * STEP
     result = evaluate(_hesitating_policy(head_start, switch_at), "hard", n_episodes=10, seed=0, progress=False)
     assert set(result.crashes) == {"divider"}, result.summary()
 
 
 def test_leaving_at_the_commitment_is_in_time():
-    switch_at = round(DOUBLE_COMMIT_DISTANCE + 0.005, 2)
-    assert evaluate(_hesitating_policy(0.0, switch_at), "hard", n_episodes=10, seed=0, progress=False).mean == 1000
+    assert evaluate(_hesitating_policy(0.0, COMMIT_QUERY), "hard", n_episodes=10, seed=0, progress=False).mean == 1000
 
 def _observations(expert, seed, steps=400):
     env = FlappyEnv("hard")

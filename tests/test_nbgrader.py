@@ -92,7 +92,7 @@ def _hanging_and_dying_p1(folder: Path) -> Path:
 
 
 @pytest.mark.slow
-def test_a_hanging_cell_and_a_dead_kernel_cost_only_their_own_cells(tmp_path, capsys):
+def test_a_hanging_cell_and_a_dead_kernel_cost_only_their_own_cells(tmp_path):
     """Stock nbgrader drops a whole submission whose kernel dies; here the kernel is restarted and the
     hidden checks, which read the file, grade everything the student wrote."""
     import autograder.classroom as classroom
