@@ -1,4 +1,4 @@
-"""Speed of the environment and of batched evaluation.
+"""Speed of the environment, of batched evaluation and of one velocity-network call.
 
     python -m benchmarks.bench_env [--repeats 5]
 
@@ -44,6 +44,29 @@ class DummyTorchPolicy(torch.nn.Module):
         return (states[:, 1:2] + 0.0 * self.net(states)).expand(-1, 20)
 
 
+def network_call_ms(batch: int, train: bool, calls: int) -> float:
+    """Mean milliseconds of one velocity-net call (``train``: forward, backward and Adam step)."""
+    from flappy.policies import make_velocity_net
+
+    torch.manual_seed(0)
+    net = make_velocity_net().train(train)
+    x, states, t = torch.rand(batch, 20), torch.rand(batch, 4), torch.rand(batch)
+    optimiser = torch.optim.Adam(net.parameters())
+
+    def call():
+        if not train:
+            with torch.no_grad():
+                return net(x, states, t)
+        loss = (net(x, states, t) - x).pow(2).mean()
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+
+    for _ in range(5):
+        call()
+    return 1000 * timed(lambda: [call() for _ in range(calls)]) / calls
+
+
 def timed(fn) -> float:
     start = time.perf_counter()
     fn()
@@ -58,12 +81,16 @@ def main() -> None:
     expert_times = [timed(lambda: evaluate(Expert(0), "hard", 50, progress=False)) for _ in range(args.repeats)]
     dummy = DummyTorchPolicy()
     dummy_times = [timed(lambda: evaluate(dummy, "hard", 50, progress=False)) for _ in range(args.repeats)]
+    forward_ms = [network_call_ms(50, False, 200) for _ in range(args.repeats)]
+    step_ms = [network_call_ms(256, True, 20) for _ in range(args.repeats)]
     rows = [
         "| measure | median | runs |",
         "|---|---|---|",
         median_row("one env, steps per second (expert re-planning every 10 steps)", rates, "{:,.0f}"),
         median_row("`evaluate`, 50 hard episodes, expert (target ≤ 2 s)", expert_times, "{:.2f}", " s"),
         median_row("`evaluate`, 50 hard episodes, dummy torch MLP", dummy_times, "{:.2f}", " s"),
+        median_row("velocity network, one call at batch 50 (one Euler step of `evaluate`)", forward_ms, "{:.2f}", " ms"),
+        median_row("velocity network, one training step at batch 256", step_ms, "{:.1f}", " ms"),
     ]
     body = "\n".join([machine_line(), "", "Command: `make bench` (`python -m benchmarks.bench_env`).", "", *rows])
     write_section("Environment", body)

@@ -3,7 +3,9 @@
 The 20 target heights of a chunk form a 1-channel signal over 20 time steps. The
 U-Net convolves along that axis, halves it twice (20 -> 10 -> 5) and comes back up
 with skip connections, and every residual block is told the flow time ``tau`` and
-the state through FiLM (a per-channel scale and shift).
+the state through FiLM (a per-channel scale and shift). Two choices are made for
+speed on a CPU and change no maths: signals are held channels-last (see
+``TemporalConv``) and all FiLM parameters come from one Linear layer.
 
 ``TemporalNoisePredictor(x (B, 20), state (B, 4), t (B,)) -> (B, 20)`` wraps it
 with the shapes the course uses. Students are given this file; they do not edit it.
@@ -37,14 +39,52 @@ class SinusoidalPosEmb(nn.Module):
 
 ACTIVATIONS = {"mish": nn.Mish, "silu": nn.SiLU}
 
+# Inside the U-Net a 1D signal (B, C, T) is held as (B, C, 1, T) in channels-last memory.
+# Why: on the CPU, oneDNN runs channels-last 2D convolutions without reordering the
+# activations before and after every call, and at these sizes that reordering was a
+# quarter of the network's time. The maths is the 1D convolution's.
+CHANNELS_LAST = torch.channels_last
+
+
+def to_signal_2d(x: torch.Tensor) -> torch.Tensor:
+    """``(B, C, T) -> (B, C, 1, T)`` in channels-last memory."""
+    return x.unsqueeze(2).contiguous(memory_format=CHANNELS_LAST)
+
+
+class TemporalConv(nn.Conv2d):
+    """Conv1d along time on ``(B, C_in, 1, T) -> (B, C_out, 1, T')`` channels-last signals."""
+
+    def __init__(self, in_channels: int, out_channels: int, kernel_size: int, stride: int = 1, padding: int = 0):
+        super().__init__(in_channels, out_channels, (1, kernel_size), stride=(1, stride), padding=(0, padding))
+        self.to(memory_format=CHANNELS_LAST)
+
+
+class TemporalConvTranspose(nn.ConvTranspose2d):
+    """ConvTranspose1d along time on channels-last ``(B, C_in, 1, T) -> (B, C_out, 1, T')`` signals."""
+
+    def __init__(self, in_channels: int, out_channels: int, kernel_size: int, stride: int = 1, padding: int = 0):
+        super().__init__(in_channels, out_channels, (1, kernel_size), stride=(1, stride), padding=(0, padding))
+        self.to(memory_format=CHANNELS_LAST)
+
+
+class PointwiseConv(nn.Linear):
+    """A kernel-1 convolution ``(B, C_in, 1, T) -> (B, C_out, 1, T)``, computed as a matrix product.
+
+    In channels-last memory the channels are the innermost axis, so this is a plain
+    ``Linear`` on a view: several times cheaper than a convolution call at these sizes.
+    """
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return super().forward(x.permute(0, 2, 3, 1)).permute(0, 3, 1, 2)
+
 
 class Conv1dBlock(nn.Module):
-    """Conv1d -> GroupNorm -> activation, length preserved: ``(B, C_in, T) -> (B, C_out, T)``."""
+    """Conv -> GroupNorm -> activation, length preserved: ``(B, C_in, 1, T) -> (B, C_out, 1, T)``."""
 
     def __init__(self, in_channels: int, out_channels: int, kernel_size: int, n_groups: int = 8, activation="mish"):
         super().__init__()
         self.block = nn.Sequential(
-            nn.Conv1d(in_channels, out_channels, kernel_size, padding=kernel_size // 2),
+            TemporalConv(in_channels, out_channels, kernel_size, padding=kernel_size // 2),
             nn.GroupNorm(n_groups, out_channels),
             ACTIVATIONS[activation](),
         )
@@ -54,23 +94,24 @@ class Conv1dBlock(nn.Module):
 
 
 class ConditionalResidualBlock1D(nn.Module):
-    """Two conv blocks with FiLM from ``cond (B, cond_dim)`` between them, plus a residual path."""
+    """Two conv blocks with FiLM between them, plus a residual path.
+
+    ``forward(x (B, C_in, 1, T), film (B, 2 * C_out))``: ``film`` holds this block's
+    per-channel scale and shift, computed from the condition by the U-Net.
+    """
 
     def __init__(
-        self, in_channels: int, out_channels: int, cond_dim: int, kernel_size: int = 5, n_groups: int = 8,
-        activation: str = "mish",
+        self, in_channels: int, out_channels: int, kernel_size: int = 5, n_groups: int = 8, activation: str = "mish",
     ):
         super().__init__()
         self.first = Conv1dBlock(in_channels, out_channels, kernel_size, n_groups, activation)
         self.second = Conv1dBlock(out_channels, out_channels, kernel_size, n_groups, activation)
-        self.film = nn.Sequential(ACTIVATIONS[activation](), nn.Linear(cond_dim, 2 * out_channels))
-        self.residual = nn.Conv1d(in_channels, out_channels, 1) if in_channels != out_channels else nn.Identity()
-        self.out_channels = out_channels
+        self.residual = PointwiseConv(in_channels, out_channels) if in_channels != out_channels else nn.Identity()
+        self.film_size = 2 * out_channels
 
-    def forward(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
-        h = self.first(x)
-        scale, shift = self.film(cond).unsqueeze(-1).chunk(2, dim=1)
-        h = self.second(scale * h + shift)
+    def forward(self, x: torch.Tensor, film: torch.Tensor) -> torch.Tensor:
+        scale, shift = film[:, :, None, None].chunk(2, dim=1)
+        h = self.second(scale * self.first(x) + shift)
         return h + self.residual(x)
 
 
@@ -102,10 +143,9 @@ class ConditionalUnet1D(nn.Module):
             ACTIVATIONS[activation](),
             nn.Linear(4 * time_embed_dim, time_embed_dim),
         )
-        cond_dim = time_embed_dim + global_cond_dim
         dims = [input_dim, *down_dims]
         pairs = list(zip(dims[:-1], dims[1:]))
-        block = lambda i, o: ConditionalResidualBlock1D(i, o, cond_dim, kernel_size, n_groups, activation)  # noqa: E731
+        block = lambda i, o: ConditionalResidualBlock1D(i, o, kernel_size, n_groups, activation)  # noqa: E731
 
         self.down = nn.ModuleList()
         for index, (c_in, c_out) in enumerate(pairs):
@@ -113,7 +153,7 @@ class ConditionalUnet1D(nn.Module):
             self.down.append(nn.ModuleList([
                 block(c_in, c_out),
                 block(c_out, c_out) if blocks_per_stage == 2 else nn.Identity(),
-                nn.Identity() if last else nn.Conv1d(c_out, c_out, 3, stride=2, padding=1),
+                nn.Identity() if last else TemporalConv(c_out, c_out, 3, stride=2, padding=1),
             ]))
         self.mid = nn.ModuleList([block(down_dims[-1], down_dims[-1]) for _ in range(blocks_per_stage)])
         self.up = nn.ModuleList()
@@ -122,30 +162,36 @@ class ConditionalUnet1D(nn.Module):
             self.up.append(nn.ModuleList([
                 block(2 * c_out, c_in),
                 block(c_in, c_in) if blocks_per_stage == 2 else nn.Identity(),
-                nn.ConvTranspose1d(c_in, c_in, 4, stride=2, padding=1),
+                TemporalConvTranspose(c_in, c_in, 4, stride=2, padding=1),
             ]))
         self.final = nn.Sequential(
             Conv1dBlock(down_dims[0], down_dims[0], kernel_size, n_groups, activation),
-            nn.Conv1d(down_dims[0], input_dim, 1),
+            PointwiseConv(down_dims[0], input_dim),
+        )
+        # Diffusion Policy gives every block its own Linear from the condition to its FiLM
+        # parameters; one Linear with all of them stacked is the same function in one call.
+        self._blocks = [m for m in self.modules() if isinstance(m, ConditionalResidualBlock1D)]
+        self.film = nn.Sequential(
+            ACTIVATIONS[activation](),
+            nn.Linear(time_embed_dim + global_cond_dim, sum(b.film_size for b in self._blocks)),
         )
 
     def forward(self, x: torch.Tensor, tau: torch.Tensor, global_cond: torch.Tensor) -> torch.Tensor:
         cond = torch.cat([self.time_encoder(tau), global_cond], dim=-1)
+        films = dict(zip(map(id, self._blocks), self.film(cond).split([b.film_size for b in self._blocks], dim=1)))
+        apply = lambda block, h: h if isinstance(block, nn.Identity) else block(h, films[id(block)])  # noqa: E731
+        x = to_signal_2d(x)
         skips = []
         for first, second, downsample in self.down:
-            x = _apply(second, first(x, cond), cond)
+            x = apply(second, apply(first, x))
             skips.append(x)
             x = downsample(x)
         for block in self.mid:
-            x = block(x, cond)
+            x = apply(block, x)
         for first, second, upsample in self.up:
             x = torch.cat([x, skips.pop()], dim=1)
-            x = upsample(_apply(second, first(x, cond), cond))
-        return self.final(x)
-
-
-def _apply(block: nn.Module, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
-    return x if isinstance(block, nn.Identity) else block(x, cond)
+            x = upsample(apply(second, apply(first, x)))
+        return self.final(x).squeeze(2)
 
 
 class TemporalNoisePredictor(nn.Module):
