@@ -5,17 +5,16 @@ failing alternatives reach. Measured on 2 CPU cores with ``make bench-marks`` (5
 episodes, evaluation seed 1, ``GRADER_THREADS`` torch threads; the table is in
 benchmarks/RESULTS.md, "Pass marks"):
 
-* ``test_fm_hard`` — the reference trained for 1500 steps: 931, 943 and 929 for
-  training seeds 0, 1, 2 (grading uses seed 0). The same networks sampled with one
-  Euler step, which collapses to the mean: 252, 211, 275; BC on hard: 252 to 272.
-  Pass mark 750.
+* ``test_fm_hard`` — the reference trained as the notebook trains it (2000 steps):
+  995, 1000 and 940 for training seeds 0, 1, 2 (grading uses seed 0). The same
+  networks sampled with one Euler step, which collapses to the mean: 254, 546, 385;
+  BC on hard: 252 to 272. Pass mark 750.
 * ``test_bc_easy`` — BC with the reference blanks: 1000 for every seed; pass mark 900.
 
-Grading trains for 1500 steps, not the notebook's 2000, so that one submission is
-graded in a few minutes.
+Grading trains for the notebook's 2000 steps: with 1500 the same seeds reached only
+945, 852 and 884, too close to the pass mark for a correct submission whose random
+draws come in another order.
 """
-
-from dataclasses import replace
 
 from flappy.recipes import FM_TRAIN
 
@@ -24,7 +23,7 @@ EVAL_SEED = 1  # courses the notebook's own evaluation (seed 0) never showed
 
 BC_EASY_MIN_MEAN = 900.0
 
-FM_HARD_TRAIN = replace(FM_TRAIN, steps=1500)
+FM_HARD_TRAIN = FM_TRAIN  # the notebook's budget; see above
 FM_HARD_MIN_MEAN = 750.0
 
 # Grader processes compute with this many torch threads, whatever the machine. Float
