@@ -6,11 +6,13 @@ no longer found fails loudly instead of silently testing nothing.
 
 ``points`` lists only the tasks the entry changes; every other task keeps full marks.
 The end-to-end tasks (``test_bc_easy``, ``test_fm_hard``) are graded by behaviour, so
-their expected points are what the measured runs gave: one Euler step too many and
-tau + dt fail the hard course (their samples overshoot or lag: 28 and 34 of 50
-episodes crashed, mostly into the divider), while a missing clamp does not (the samples stay
-inside [0, 1]); a wrong interpolate or loss trains a policy that crashes. A part that is
-wrong but still flies loses only the points of its own task.
+their expected points are what the measured runs gave. One Euler step too many and
+tau + dt still fly the hard course, worse than the reference (876 and 878 against 995
+on the grading courses; 12 and 17 of 50 episodes crashed, nearly all into a pipe's
+edge: the samples overshoot or lag) but above the pass mark, so they lose only the
+points of ``test_fm_sample``. A missing clamp flies too (the samples stay inside
+[0, 1]); a wrong interpolate or loss trains a policy that crashes. A part that is wrong
+but still flies loses only the points of its own task.
 """
 
 from __future__ import annotations
@@ -72,9 +74,9 @@ LOSS = "    return F.mse_loss(policy.model(x_t, states, t), velocity)\n"
 BUGS = [
     # -- sample ----------------------------------------------------------------
     _p2("off_by_one_loop", "fm_schedule", LOOP, "        for i in range(self.num_steps + 1):\n",
-        "one Euler step too many", test_fm_sample=2, test_fm_hard=0),
+        "one Euler step too many", test_fm_sample=2),
     _p2("tau_plus_dt", "fm_schedule", TAU, TAU.replace("i * dt", "(i + 1) * dt"),
-        "queries the model one step late", test_fm_sample=3, test_fm_hard=0),
+        "queries the model one step late", test_fm_sample=3),
     _p2("missing_device", "fm_schedule", START, "        x = torch.randn(batch, self.action_dim)\n",
         "noise created on the default device", test_fm_sample=3),
     _p2("missing_clamp", "fm_schedule", END, "        return x\n",
