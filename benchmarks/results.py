@@ -18,9 +18,10 @@ HEADER = "# Benchmark results\n\nMedians of repeated runs; the machines are shar
 def machine_line() -> str:
     import torch
 
+    threads = torch.get_num_threads()
     return (
         f"Measured {date.today().isoformat()} on {os.cpu_count()} CPU cores, Python {platform.python_version()}, "
-        f"torch {torch.__version__} ({torch.get_num_threads()} threads)."
+        f"torch {torch.__version__} ({threads} thread{'' if threads == 1 else 's'})."
     )
 
 

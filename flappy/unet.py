@@ -41,8 +41,8 @@ ACTIVATIONS = {"mish": nn.Mish, "silu": nn.SiLU}
 
 # Inside the U-Net a 1D signal (B, C, T) is held as (B, C, 1, T) in channels-last memory.
 # Why: on the CPU, oneDNN runs channels-last 2D convolutions without reordering the
-# activations before and after every call, and at these sizes that reordering was a
-# quarter of the network's time. The maths is the 1D convolution's.
+# activations before and after every call; at these sizes that saved a sixth to a fifth
+# of the network's time. The maths is the 1D convolution's.
 CHANNELS_LAST = torch.channels_last
 
 
@@ -179,7 +179,10 @@ class ConditionalUnet1D(nn.Module):
     def forward(self, x: torch.Tensor, tau: torch.Tensor, global_cond: torch.Tensor) -> torch.Tensor:
         cond = torch.cat([self.time_encoder(tau), global_cond], dim=-1)
         films = dict(zip(map(id, self._blocks), self.film(cond).split([b.film_size for b in self._blocks], dim=1)))
-        apply = lambda block, h: h if isinstance(block, nn.Identity) else block(h, films[id(block)])  # noqa: E731
+
+        def apply(block: nn.Module, h: torch.Tensor) -> torch.Tensor:
+            return h if isinstance(block, nn.Identity) else block(h, films[id(block)])
+
         x = to_signal_2d(x)
         skips = []
         for first, second, downsample in self.down:

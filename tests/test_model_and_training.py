@@ -99,3 +99,23 @@ def test_flow_matching_policy_needs_a_schedule():
 
     policy = FlowMatchingPolicy(Schedule(), TemporalNoisePredictor(down_dims=(8, 16, 32)))
     assert policy(torch.rand(2, 4)).shape == (2, 20)
+
+
+def test_the_channels_last_layers_compute_the_1d_convolutions():
+    from flappy.unet import PointwiseConv, TemporalConv, TemporalConvTranspose, to_signal_2d
+
+    torch.manual_seed(0)
+    x = torch.randn(3, 8, 10)
+    for layer, reference in [
+        (TemporalConv(8, 16, 5, padding=2), nn.functional.conv1d),
+        (TemporalConv(8, 16, 3, stride=2, padding=1), nn.functional.conv1d),
+        (TemporalConvTranspose(8, 16, 4, stride=2, padding=1), nn.functional.conv_transpose1d),
+    ]:
+        out = layer(to_signal_2d(x))
+        assert out.is_contiguous(memory_format=torch.channels_last)
+        expected = reference(x, layer.weight.squeeze(2), layer.bias, stride=layer.stride[1], padding=layer.padding[1])
+        assert torch.allclose(out.squeeze(2), expected, atol=1e-5)
+    pointwise = PointwiseConv(8, 4)
+    out = pointwise(to_signal_2d(x))
+    expected = nn.functional.conv1d(x, pointwise.weight.unsqueeze(-1), pointwise.bias)
+    assert out.shape == (3, 4, 1, 10) and torch.allclose(out.squeeze(2), expected, atol=1e-5)
