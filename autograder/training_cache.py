@@ -17,11 +17,15 @@ import torch
 
 
 def _behaviour_key(defs, config, seed: int) -> str:
-    """Hash of what interpolate and the loss compute on a fixed probe, plus the budget."""
+    """Hash of what interpolate and the loss compute on a fixed probe, the budget and the kit's code."""
+    import flappy
     from flappy.demos import _fingerprint
     from flappy.policies import FlowMatchingPolicy, make_velocity_net
 
     digest = hashlib.sha256(repr((config, seed, _fingerprint())).encode())
+    # The network and the training code too: a cache kept across a change of either must miss.
+    for name in ("unet.py", "policies.py", "training.py", "recipes.py"):
+        digest.update((Path(flappy.__file__).parent / name).read_bytes())
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(1234)
         x1, t = torch.rand(64, 20), torch.rand(64)
