@@ -9,23 +9,23 @@ Real grading leaves it unset, and every submission trains afresh.
 
 from __future__ import annotations
 
-import hashlib
 import os
 from pathlib import Path
 
 import torch
 
+from flappy.files import atomic_open
+
 
 def _behaviour_key(defs, config, seed: int) -> str:
     """Hash of what interpolate and the loss compute on a fixed probe, the budget and the kit's code."""
-    import flappy
     from flappy.demos import _fingerprint
+    from flappy.files import source_digest
     from flappy.policies import FlowMatchingPolicy, make_velocity_net
 
-    digest = hashlib.sha256(repr((config, seed, _fingerprint())).encode())
     # The network and the training code too: a cache kept across a change of either must miss.
-    for name in ("unet.py", "policies.py", "training.py", "recipes.py"):
-        digest.update((Path(flappy.__file__).parent / name).read_bytes())
+    digest = source_digest("unet.py", "policies.py", "training.py", "recipes.py",
+                           salt=repr((config, seed, _fingerprint())))
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(1234)
         x1, t = torch.rand(64, 20), torch.rand(64)
@@ -55,8 +55,6 @@ def trained_flow_policy(defs, config, seed: int):
         return policy, TrainResult(losses=saved["losses"], seconds=0.0)
     policy, run = recipes.train_flow(defs, "hard", seed, config=config, progress=False)
     if path is not None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp")
-        torch.save({"model": policy.model.state_dict(), "losses": run.losses}, tmp)
-        os.replace(tmp, path)
+        with atomic_open(path, "wb") as handle:
+            torch.save({"model": policy.model.state_dict(), "losses": run.losses}, handle)
     return policy, run

@@ -13,7 +13,6 @@ The cache folder is ``$FLAPPY_CACHE_DIR``, else ``$XDG_CACHE_HOME/flappy``, else
 
 from __future__ import annotations
 
-import hashlib
 import os
 import warnings
 from dataclasses import dataclass
@@ -23,7 +22,7 @@ import numpy as np
 
 from flappy.env import ACTION_CHUNK, ENV_VERSION, MAX_STEPS, FlappyEnv
 from flappy.expert import Expert
-from flappy.files import atomic_open
+from flappy.files import atomic_open, source_digest
 from flappy.layout import check_mode
 from flappy.rollout import episode_seeds
 
@@ -69,11 +68,7 @@ class Demos:
 
 def _fingerprint() -> str:
     """Short hash of the code that decides what a demonstration contains."""
-    digest = hashlib.sha256(str(ENV_VERSION).encode())
-    here = Path(__file__).parent
-    for name in ("env.py", "layout.py", "expert.py", "demos.py"):
-        digest.update((here / name).read_bytes())
-    return digest.hexdigest()[:12]
+    return source_digest("env.py", "layout.py", "expert.py", "demos.py", salt=str(ENV_VERSION)).hexdigest()[:12]
 
 
 def cache_dir() -> Path:

@@ -1,7 +1,8 @@
-"""Writing files so that no reader ever sees half of one."""
+"""The kit's files: writing them so that no reader ever sees half of one, and hashing its own source."""
 
 from __future__ import annotations
 
+import hashlib
 import os
 import tempfile
 from contextlib import contextmanager
@@ -22,3 +23,12 @@ def atomic_open(path, mode: str = "w"):
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def source_digest(*names: str, salt: str = ""):
+    """A sha256 of ``salt`` and the named source files of the ``flappy`` package, to key caches by code."""
+    digest = hashlib.sha256(salt.encode())
+    here = Path(__file__).parent
+    for name in names:
+        digest.update((here / name).read_bytes())
+    return digest

@@ -171,14 +171,14 @@ class ConditionalUnet1D(nn.Module):
         # Diffusion Policy gives every block its own Linear from the condition to its FiLM
         # parameters; one Linear with all of them stacked is the same function in one call.
         self._blocks = [m for m in self.modules() if isinstance(m, ConditionalResidualBlock1D)]
+        self._film_sizes = [b.film_size for b in self._blocks]
         self.film = nn.Sequential(
-            ACTIVATIONS[activation](),
-            nn.Linear(time_embed_dim + global_cond_dim, sum(b.film_size for b in self._blocks)),
+            ACTIVATIONS[activation](), nn.Linear(time_embed_dim + global_cond_dim, sum(self._film_sizes)),
         )
 
     def forward(self, x: torch.Tensor, tau: torch.Tensor, global_cond: torch.Tensor) -> torch.Tensor:
         cond = torch.cat([self.time_encoder(tau), global_cond], dim=-1)
-        films = dict(zip(map(id, self._blocks), self.film(cond).split([b.film_size for b in self._blocks], dim=1)))
+        films = dict(zip(map(id, self._blocks), self.film(cond).split(self._film_sizes, dim=1)))
 
         def apply(block: nn.Module, h: torch.Tensor) -> torch.Tensor:
             return h if isinstance(block, nn.Identity) else block(h, films[id(block)])
