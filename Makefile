@@ -20,20 +20,20 @@ $(STAMP): environment.txt pyproject.toml
 
 demo: $(STAMP)
 	$(RUN) $(BIN)/python -m autograder.classroom
-	$(RUN) $(BIN)/python -m flappy --method bc --env hard
-	$(RUN) $(BIN)/python -m flappy --method bc_flow --env hard
+	$(RUN) $(BIN)/python -m flappy --method bc --env hard --notebook source/hw1/p1_behaviour_cloning.ipynb
+	$(RUN) $(BIN)/python -m flappy --method bc_flow --env hard --notebook source/hw1/p2_flow_matching.ipynb
 	$(RUN) $(BIN)/python -m flappy.compare results/bc_hard.txt results/bc_flow_hard.txt
 
 # Student notebooks from the instructor notebooks (nbgrader generate_assignment).
 release: $(STAMP)
-	$(RUN) $(BIN)/python -m flappy.course release
+	$(RUN) $(BIN)/python -m autograder.course release
 
 # The answer key: the instructor notebooks executed top to bottom, outputs kept.
 solutions: $(STAMP)
-	$(RUN) $(BIN)/python -m flappy.course solutions
+	$(RUN) $(BIN)/python -m autograder.course solutions
 
 check-release: $(STAMP)
-	$(RUN) $(BIN)/python -m flappy.course check
+	$(RUN) $(BIN)/python -m autograder.course check
 
 test: test-fast test-slow
 
@@ -41,7 +41,9 @@ test: test-fast test-slow
 # grader processes, which share two cores better this way than one worker with two threads.
 PYTEST := OMP_NUM_THREADS=1 $(BIN)/python -m pytest -n 2
 
+# The layering contracts of pyproject.toml first (the student library imports nothing of the grader).
 test-fast: $(STAMP)
+	$(RUN) $(BIN)/lint-imports
 	$(RUN) $(PYTEST) -m "not slow" -q
 
 test-slow: $(STAMP)

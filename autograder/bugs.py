@@ -21,9 +21,10 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from autograder.tasks import P1, P2, TASKS
-
-SOURCE = Path(__file__).resolve().parent.parent / "source" / "hw1"
+from autograder.repo import P1_NOTEBOOK as P1
+from autograder.repo import P2_NOTEBOOK as P2
+from autograder.repo import SOURCE_DIR
+from autograder.tasks import TASKS
 
 
 @dataclass(frozen=True)
@@ -39,7 +40,7 @@ class Submission:
 
     def write(self, folder: Path) -> Path:
         """Write the edited notebook into ``folder`` under its course name; returns its path."""
-        notebook = json.loads((SOURCE / self.notebook).read_text())
+        notebook = json.loads((SOURCE_DIR / self.notebook).read_text())
         cells = {c["metadata"].get("nbgrader", {}).get("grade_id"): c for c in notebook["cells"]}
         for grade_id, old, new in self.edits:
             cell = cells[grade_id]

@@ -23,13 +23,12 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from autograder.bugs import ALL, SOURCE
-from flappy.course import make_course_folder, tool_env
-from autograder.tasks import P1, P2, TASKS
-
-REPO = Path(__file__).resolve().parent.parent
-RELEASE = REPO / "release" / "hw1"
-ASSIGNMENT = "hw1"
+from autograder.bugs import ALL
+from autograder.course import make_course_folder
+from autograder.repo import ASSIGNMENT, NOTEBOOKS, RELEASE_DIR, ROOT, SOURCE_DIR, tool_env
+from autograder.repo import P1_NOTEBOOK as P1
+from autograder.repo import P2_NOTEBOOK as P2
+from autograder.tasks import TASKS, tasks_of
 
 # Demo students: which notebook each hands in (a catalogue entry, the reference, or the blank release).
 DEMO_STUDENTS = {
@@ -77,9 +76,9 @@ def hand_in(folder: Path, student: str, notebooks: dict[str, Path]) -> None:
 
 def demo_notebook(kind: str, name: str, scratch: Path) -> Path:
     if kind == "reference":
-        return SOURCE / name
+        return SOURCE_DIR / name
     if kind == "release":
-        return RELEASE / name
+        return RELEASE_DIR / name
     submission = ALL[kind]
     if submission.notebook != name:
         raise ValueError(f"catalogue entry {kind} is a {submission.notebook} submission, not {name}")
@@ -124,10 +123,8 @@ def export_grades(folder: Path) -> dict[str, dict[str, float]]:
     with Gradebook(f"sqlite:///{folder / 'gradebook.db'}") as gradebook:
         for student in gradebook.students:
             scores = {}
-            for notebook in (P1, P2):
-                for task in TASKS.values():
-                    if task.notebook != notebook:
-                        continue
+            for notebook in NOTEBOOKS:
+                for task in tasks_of(notebook):
                     try:
                         grade = gradebook.find_grade(task.grade_id, notebook.removesuffix(".ipynb"), ASSIGNMENT,
                                                      student.id)
@@ -157,7 +154,7 @@ def run_class(folder: Path, students: dict[str, dict[str, str]], feedback: bool 
     reports = []
     for student in students:
         report = StudentReport(student, grades.get(student, {}), attention.get(student, []))
-        missing = [name for name in (P1, P2) if name not in students[student]]
+        missing = [name for name in NOTEBOOKS if name not in students[student]]
         report.attention += [f"{name} was not handed in" for name in missing]
         reports.append(report)
     if done.returncode != 0:
@@ -185,7 +182,7 @@ def print_table(reports: list[StudentReport]) -> None:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m autograder.classroom", description=__doc__.splitlines()[0])
-    parser.add_argument("--folder", type=Path, default=REPO / "demo_class")
+    parser.add_argument("--folder", type=Path, default=ROOT / "demo_class")
     parser.add_argument("--students", default=",".join(DEMO_STUDENTS), help="comma-separated demo students")
     parser.add_argument("--json", action="store_true", help="end with the grades as one line of JSON")
     parser.add_argument("--cell-timeout", type=int, default=None,

@@ -14,10 +14,9 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from autograder.repo import tool_env
 from autograder.tasks import CHECKS_DIR, TASKS, Task, tasks_of
 from autograder.thresholds import GRADER_THREADS
-from flappy.course import tool_env
-
 
 
 @dataclass

@@ -5,9 +5,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from flappy.homework import P1_NOTEBOOK as P1
+from flappy.homework import P2_NOTEBOOK as P2
+
 CHECKS_DIR = Path(__file__).resolve().parent / "checks"
-P1 = "p1_behaviour_cloning.ipynb"
-P2 = "p2_flow_matching.ipynb"
 
 
 @dataclass(frozen=True)

@@ -17,10 +17,10 @@ import time
 from pathlib import Path
 
 from autograder.classroom import autograde, hand_in, make_course
-from autograder.tasks import P1, P2
+from autograder.repo import P1_NOTEBOOK as P1
+from autograder.repo import P2_NOTEBOOK as P2
+from autograder.repo import SOURCE_DIR as SOURCE
 from benchmarks.results import machine_line, median_row, write_section
-
-SOURCE = Path(__file__).resolve().parent.parent / "source" / "hw1"
 
 
 def main() -> None:

@@ -27,11 +27,10 @@ def machine_line() -> str:
 
 def reference_blanks():
     """``(P1 module, P2 module)``: the reference blanks of source/hw1, loaded as the grader loads them."""
-    from flappy import recipes
+    from autograder.repo import NOTEBOOKS, source_notebook
     from flappy.notebook_loader import load_notebook
 
-    return (load_notebook(recipes.reference_notebook(recipes.P1_NOTEBOOK)),
-            load_notebook(recipes.reference_notebook(recipes.P2_NOTEBOOK)))
+    return tuple(load_notebook(source_notebook(name)) for name in NOTEBOOKS)
 
 
 def median_row(label: str, values, fmt: str = "{:.2f}", unit: str = "", *extra: str) -> str:

@@ -1,12 +1,13 @@
 """Command line: run a method on a mode, print mean ± std, write ``results/<method>_<env>.txt``.
 
     python -m flappy --method expert --env hard --episodes 50
-    python -m flappy --method bc --env hard
-    python -m flappy --method bc_flow --env hard --notebook my_p2.ipynb --json
+    python -m flappy --method bc --env easy
+    python -m flappy --method bc_flow --env hard --notebook hw1/p2_flow_matching.ipynb --json
 
-``bc`` and ``bc_flow`` collect demonstrations, train and evaluate. Their blanks come
-from the reference solution in ``source/hw1`` unless ``--notebook`` names a
-completed notebook (P1 for ``bc``, P2 for ``bc_flow``).
+``bc`` and ``bc_flow`` collect demonstrations, train and evaluate with the blanks of
+*your* notebook: Problem 1's for ``bc``, Problem 2's for ``bc_flow``. ``--notebook``
+names it; without it the notebook is looked for by its name in the working folder and
+the folders just below it.
 
 With ``--json`` the last line printed is one JSON object with the keys
 ``method, env, episodes, seed, mean, std, lengths``.
@@ -32,7 +33,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--episodes", type=_positive, default=50, help="evaluation episodes (default 50)")
     parser.add_argument("--seed", type=int, default=0, help="seed of training (and of the expert's choices)")
     parser.add_argument("--eval-seed", type=int, default=0, help="seed of the evaluation courses")
-    parser.add_argument("--notebook", type=Path, help="take the blanks from this completed notebook")
+    parser.add_argument("--notebook", type=Path,
+                        help="the notebook whose blanks bc / bc_flow use (default: found by name in the working folder)")
     parser.add_argument("--num-steps", type=_positive, default=20, help="Euler steps of bc_flow sampling")
     parser.add_argument("--results-dir", type=Path, default=Path("results"), help="where the results file goes")
     parser.add_argument("--json", action="store_true", help="end with one line of JSON")
@@ -51,12 +53,15 @@ def make_policy(args):
     """The policy the method names, trained where it needs training."""
     from flappy import recipes
     from flappy.expert import Expert
+    from flappy.homework import P1_NOTEBOOK, P2_NOTEBOOK, find_notebook
     from flappy.notebook_loader import load_notebook
 
     if args.method == "expert":
         return Expert(seed=args.seed)
-    default = recipes.P1_NOTEBOOK if args.method == "bc" else recipes.P2_NOTEBOOK
-    defs = load_notebook(args.notebook or recipes.reference_notebook(default))
+    if args.notebook is None:
+        args.notebook = find_notebook(P1_NOTEBOOK if args.method == "bc" else P2_NOTEBOOK)
+        print(f"using the blanks of {args.notebook}")
+    defs = load_notebook(args.notebook)
     progress = not args.quiet
     if args.method == "bc":
         policy, result = recipes.train_bc(defs, args.env, args.seed, progress=progress)
@@ -88,7 +93,7 @@ def explain(error: BaseException, args) -> str | None:
     from flappy.notebook_loader import NotebookError, unfilled_blank
 
     blank = unfilled_blank(error)
-    where = args.notebook or "the reference notebook"
+    where = args.notebook or "your notebook"
     if blank:
         return f"{blank} is not filled in yet (it raises NotImplementedError) in {where}: complete it and rerun"
     if isinstance(error, (NotebookError, FileNotFoundError)):

@@ -20,11 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
-from flappy.env import ACTION_CHUNK, ENV_VERSION, MAX_STEPS, FlappyEnv
+from flappy.env import FlappyEnv
 from flappy.expert import Expert
 from flappy.files import atomic_open, source_digest
-from flappy.layout import check_mode
-from flappy.rollout import episode_seeds
+from flappy.layout import check_mode, episode_seeds
+from flappy.physics import ACTION_CHUNK, ENV_VERSION, MAX_STEPS
 
 DEMO_SALT = 1  # demonstration courses never coincide with evaluation courses
 
@@ -59,16 +59,10 @@ class Demos:
         """Index of the first sample of each episode, shape (n_episodes,)."""
         return np.flatnonzero(np.r_[True, self.episode[1:] != self.episode[:-1]])
 
-    def tensors(self):
-        """``(states, actions)`` as float32 torch tensors."""
-        import torch
-
-        return torch.from_numpy(self.states), torch.from_numpy(self.actions)
-
 
 def _fingerprint() -> str:
     """Short hash of the code that decides what a demonstration contains."""
-    return source_digest("env.py", "layout.py", "expert.py", "demos.py", salt=str(ENV_VERSION)).hexdigest()[:12]
+    return source_digest("physics.py", "env.py", "layout.py", "expert.py", "demos.py", salt=str(ENV_VERSION)).hexdigest()[:12]
 
 
 def cache_dir() -> Path:

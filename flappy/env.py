@@ -38,24 +38,22 @@ import pymunk
 from gymnasium import spaces
 
 from flappy.layout import PIPE_SPACING, Layout, check_mode, generate_layout
-
-ACTION_CHUNK = 20  # target heights a policy plans per query
-EXECUTE_STEPS = 10  # of which this many are executed before the policy is asked again
-MAX_STEPS = 1000
-
-# Bump when anything below changes how an episode unfolds: it keys the demo cache.
-ENV_VERSION = 2
-
-DT = 1.0 / 30.0
-GRAVITY = 1.5  # course heights per second squared
-KP = 30.0
-KD = 9.0
-MAX_THRUST = 2.0 * GRAVITY  # thrust acceleration is clipped to [0, MAX_THRUST]
-SPEED = 0.3  # horizontal speed: 0.01 course units per step
-BIRD_X0 = 0.0
-BIRD_Y0 = 0.5
-BIRD_RADIUS = 0.025
-ACTION_TOLERANCE = 1e-6  # rounding slack on the [0, 1] action bound
+from flappy.physics import (  # noqa: F401  (ACTION_CHUNK ... ENV_VERSION are re-exported: the env's public constants)
+    ACTION_CHUNK,
+    ACTION_TOLERANCE,
+    BIRD_RADIUS,
+    BIRD_X0,
+    BIRD_Y0,
+    DT,
+    ENV_VERSION,
+    EXECUTE_STEPS,
+    GRAVITY,
+    KD,
+    KP,
+    MAX_STEPS,
+    MAX_THRUST,
+    SPEED,
+)
 
 _BIRD, _FLOOR, _CEILING, _PIPE, _DIVIDER = 1, 2, 3, 4, 5
 _CRASH_LABELS = {_FLOOR: "floor", _CEILING: "ceiling", _PIPE: "pipe", _DIVIDER: "divider"}

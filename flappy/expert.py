@@ -20,8 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flappy.env import ACTION_CHUNK, BIRD_RADIUS, BIRD_Y0, DT, SPEED, FlappyEnv
+from flappy.env import FlappyEnv
 from flappy.layout import Layout
+from flappy.physics import ACTION_CHUNK, BIRD_RADIUS, BIRD_Y0, DT, SPEED
 
 # The expert starts its move toward a double pipe's gap only when the pipe is this
 # close (in course units; 0.01 per step): before that the state cannot tell which

@@ -77,9 +77,6 @@ class Pipe:
         (centre,) = self.gaps
         return [("pipe", 0.0, centre - half), ("pipe", centre + half, 1.0)]
 
-    def as_dict(self) -> dict:
-        return {"left": self.left, "right": self.right, "gaps": list(self.gaps)}
-
 
 @dataclass(frozen=True)
 class Layout:
@@ -96,9 +93,6 @@ class Layout:
     def rights(self) -> np.ndarray:
         """Right edges of the pipes, shape ``(N_PIPES,)``, for ``np.searchsorted``."""
         return np.array([p.right for p in self.pipes])
-
-    def as_dict(self) -> dict:
-        return {"mode": self.mode, "key": self.key, "pipes": [p.as_dict() for p in self.pipes]}
 
 
 def check_mode(mode: str) -> str:
@@ -141,3 +135,11 @@ def generate_layout(mode: str, key: int) -> Layout:
         pipes.append(Pipe(left=round(left, 6), gaps=tuple(round(g, 6) for g in gaps)))
         left += PIPE_SPACING_CHOICES[int(rng.integers(len(PIPE_SPACING_CHOICES)))]
     return Layout(mode=mode, key=int(key), pipes=tuple(pipes))
+
+
+def episode_seeds(seed: int, n_episodes: int, salt: int) -> list[int]:
+    """Reset seeds of ``n_episodes`` episodes; the same ``seed`` and ``salt`` give the same courses.
+
+    ``salt`` keeps families of episodes apart (demonstrations, evaluation).
+    """
+    return [int(np.random.SeedSequence([salt, int(seed), i]).generate_state(1)[0]) for i in range(n_episodes)]

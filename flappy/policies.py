@@ -10,7 +10,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from flappy.env import ACTION_CHUNK
+from flappy.physics import ACTION_CHUNK
 from flappy.unet import TemporalNoisePredictor
 
 # The network the reference trains: sized for speed on two CPU cores (see benchmarks/RESULTS.md).

@@ -1,4 +1,4 @@
-"""The reference recipes: which data, which network, how long to train.
+"""The course's training recipes: which data, which network, how long to train.
 
 The notebooks, the CLI, the autograder and the benchmarks all train through these
 two functions, with the blanks (``BCPolicy``, ``bc_loss``, ``FlowMatchingSchedule``,
@@ -8,7 +8,6 @@ two functions, with the blanks (``BCPolicy``, ``bc_loss``, ``FlowMatchingSchedul
 from __future__ import annotations
 
 from dataclasses import replace
-from pathlib import Path
 
 import torch
 
@@ -20,19 +19,6 @@ DEMO_EPISODES = 100  # fixed: BC's failure on hard is part of the lesson, and mo
 DEMO_SEED = 0
 BC_TRAIN = TrainConfig(steps=4000, batch_size=256, lr=1e-3, warmup_steps=0, final_lr_fraction=1.0)
 FM_TRAIN = TrainConfig(steps=2000, batch_size=256, lr=2e-3, warmup_steps=100, ema_decay=0.995)
-
-SOURCE_DIR = Path(__file__).resolve().parent.parent / "source" / "hw1"
-P1_NOTEBOOK = "p1_behaviour_cloning.ipynb"
-P2_NOTEBOOK = "p2_flow_matching.ipynb"
-
-
-def reference_notebook(name: str) -> Path:
-    """Path of an instructor notebook in ``source/hw1`` (the home of the reference blanks)."""
-    path = SOURCE_DIR / name
-    if not path.exists():
-        raise FileNotFoundError(f"the reference notebook {path} is missing: run from a checkout of the kit, "
-                                "or pass --notebook PATH")
-    return path
 
 
 def _require(defs, *names: str) -> None:

@@ -12,6 +12,7 @@ from typing import Sequence
 import numpy as np
 
 from flappy.layout import Layout
+from flappy.physics import BIRD_RADIUS, DT, SPEED
 
 SCALE = 128  # pixels per course unit
 HEIGHT = SCALE
@@ -42,8 +43,6 @@ def draw_frame(
     ``plan`` is a chunk of target heights ``(k,)``; step ``i`` of it is drawn where the
     bird will be after ``i`` steps, so the picture shows where the policy means to fly.
     """
-    from flappy.env import BIRD_RADIUS, DT, SPEED
-
     bx, by = bird
     x0 = bx - VIEW_BEHIND
     frame = np.empty((HEIGHT, WIDTH, 3), dtype=np.uint8)

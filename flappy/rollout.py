@@ -19,17 +19,13 @@ from typing import Callable
 
 import numpy as np
 
-from flappy.env import ACTION_CHUNK, ACTION_TOLERANCE, EXECUTE_STEPS, MAX_STEPS, FlappyEnv
+from flappy.env import FlappyEnv
 from flappy.expert import Expert
-from flappy.layout import check_mode
+from flappy.layout import check_mode, episode_seeds
+from flappy.physics import ACTION_CHUNK, ACTION_TOLERANCE, EXECUTE_STEPS, MAX_STEPS
 
 EVAL_SALT = 2  # evaluation episodes are drawn apart from demonstration episodes
 DEFAULT_EVAL_SEED = 0
-
-
-def episode_seeds(seed: int, n_episodes: int, salt: int = EVAL_SALT) -> list[int]:
-    """Reset seeds of ``n_episodes`` episodes; the same ``seed`` gives the same courses."""
-    return [int(np.random.SeedSequence([salt, int(seed), i]).generate_state(1)[0]) for i in range(n_episodes)]
 
 
 @dataclass
@@ -152,7 +148,7 @@ def evaluate(
         raise ValueError(f"execute_steps must lie in [1, {ACTION_CHUNK}], got {execute_steps}")
     act = chunk_function(policy)
     envs = [FlappyEnv(mode) for _ in range(n_episodes)]
-    obs = np.stack([env.reset(seed=s)[0] for env, s in zip(envs, episode_seeds(seed, n_episodes))])
+    obs = np.stack([env.reset(seed=s)[0] for env, s in zip(envs, episode_seeds(seed, n_episodes, salt=EVAL_SALT))])
     from tqdm.auto import tqdm
 
     bar = tqdm(total=MAX_STEPS, desc=f"evaluate {mode}", unit="step", disable=not progress, leave=False)
@@ -221,7 +217,7 @@ def record_rollout(
     check_mode(mode)
     act = chunk_function(policy)
     env = FlappyEnv(mode)
-    obs, _ = env.reset(seed=episode_seeds(seed, episode + 1)[episode])
+    obs, _ = env.reset(seed=episode_seeds(seed, episode + 1, salt=EVAL_SALT)[episode])
     states, plans, frames = [], [], []
     with _torch_seeded(seed):
         while not env.done and env.steps < max_steps:

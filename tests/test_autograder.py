@@ -3,17 +3,18 @@
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
 from autograder.bugs import ALL, BUGS, CORRECT_VARIANTS
 from autograder.grade import grade_notebook
-from autograder.tasks import P1, P2, TASKS, tasks_of
+from autograder.repo import P1_NOTEBOOK as P1
+from autograder.repo import P2_NOTEBOOK as P2
+from autograder.repo import RELEASE_DIR as RELEASE
+from autograder.repo import SOURCE_DIR as SOURCE
+from autograder.repo import tool_env
+from autograder.tasks import TASKS, tasks_of
 
-ROOT = Path(__file__).resolve().parent.parent
-SOURCE = ROOT / "source" / "hw1"
-RELEASE = ROOT / "release" / "hw1"
 QUICK = ["test_fm_interpolate", "test_fm_sample", "test_fm_loss", "test_bc_policy", "test_bc_loss"]
 
 
@@ -87,8 +88,9 @@ def test_a_foreign_notebook_is_refused(tmp_path):
 
 def test_json_report_and_repeatable_grades(tmp_path):
     command = [sys.executable, "-m", "autograder", str(SOURCE / P1), "--task", "test_bc_policy", "--json"]
-    first = subprocess.run(command, capture_output=True, text=True, cwd=tmp_path)
-    second = subprocess.run(command, capture_output=True, text=True, cwd=tmp_path)
+    # The grader is not installed: it runs from the kit, which tool_env puts on PYTHONPATH.
+    first = subprocess.run(command, capture_output=True, text=True, cwd=tmp_path, env=tool_env())
+    second = subprocess.run(command, capture_output=True, text=True, cwd=tmp_path, env=tool_env())
     report = json.loads(first.stdout.strip().splitlines()[-1])
     assert report == json.loads(second.stdout.strip().splitlines()[-1])
     entry = report["notebooks"][str(SOURCE / P1)]

@@ -1,8 +1,8 @@
 import json
-
-import pytest
 import subprocess
 import sys
+
+import pytest
 
 
 def run_cli(*args, cwd):
@@ -44,9 +44,30 @@ def test_notebook_option_is_refused_for_the_expert(tmp_path):
     assert out.returncode == 2 and "--notebook applies to bc and bc_flow" in out.stderr
 
 
+def test_without_notebook_it_says_in_one_line_what_to_pass(tmp_path):
+    out = run_cli("--method", "bc_flow", "--quiet", cwd=tmp_path)
+    assert out.returncode == 1, out.stderr
+    assert out.stderr.strip().splitlines() == [
+        f"error: no p2_flow_matching.ipynb in {tmp_path} or a folder below it: run from your homework folder "
+        "or pass --notebook PATH"]
+
+
+def test_the_notebook_is_found_in_the_homework_folder(tmp_path):
+    from flappy.homework import P1_NOTEBOOK, find_notebook
+
+    (tmp_path / "hw1").mkdir()
+    (tmp_path / "hw1" / P1_NOTEBOOK).write_text("{}")
+    assert find_notebook(P1_NOTEBOOK, tmp_path) == tmp_path / "hw1" / P1_NOTEBOOK
+    (tmp_path / P1_NOTEBOOK).write_text("{}")
+    assert find_notebook(P1_NOTEBOOK, tmp_path) == tmp_path / P1_NOTEBOOK
+
+
 @pytest.mark.slow
 def test_bc_from_the_reference_notebook_fails_on_hard_as_the_lesson_says(tmp_path):
-    out = run_cli("--method", "bc", "--env", "hard", "--json", "--quiet", "--results-dir", str(tmp_path), cwd=tmp_path)
+    from autograder.repo import P1_NOTEBOOK, source_notebook
+
+    out = run_cli("--method", "bc", "--env", "hard", "--notebook", str(source_notebook(P1_NOTEBOOK)), "--json",
+                  "--quiet", "--results-dir", str(tmp_path), cwd=tmp_path)
     assert out.returncode == 0, out.stderr
     record = json.loads(out.stdout.strip().splitlines()[-1])
     assert 150 <= record["mean"] <= 550, record["mean"]

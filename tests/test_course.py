@@ -2,17 +2,15 @@
 
 import json
 import re
-from pathlib import Path
 
 import pytest
 
-from flappy.course import NOTEBOOKS, stale_release
-
-ROOT = Path(__file__).resolve().parent.parent
+from autograder.course import stale_release
+from autograder.repo import ASSIGNMENT, NOTEBOOKS, ROOT
 
 
 def _cells(folder, name):
-    return json.loads((ROOT / folder / "hw1" / name).read_text())["cells"]
+    return json.loads((ROOT / folder / ASSIGNMENT / name).read_text())["cells"]
 
 
 def _regions(text, begin, end):

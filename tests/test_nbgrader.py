@@ -8,15 +8,16 @@ from pathlib import Path
 import pytest
 
 from autograder.classroom import export_grades, print_table, run_class
-from autograder.tasks import P1, P2, TASKS
-
-ROOT = Path(__file__).resolve().parent.parent
+from autograder.repo import ASSIGNMENT, RELEASE_DIR, SOURCE_DIR
+from autograder.repo import P1_NOTEBOOK as P1
+from autograder.repo import P2_NOTEBOOK as P2
+from autograder.tasks import TASKS
 
 
 def _edited_release_p1(path: Path, edit) -> Path:
     """The P1 release with each cell replaced by ``edit(cell, grade_id, source_cells_by_id)`` (a list of cells)."""
-    source = json.loads((ROOT / "source" / "hw1" / P1).read_text())
-    release = json.loads((ROOT / "release" / "hw1" / P1).read_text())
+    source = json.loads((SOURCE_DIR / P1).read_text())
+    release = json.loads((RELEASE_DIR / P1).read_text())
     by_id = {c["metadata"].get("nbgrader", {}).get("grade_id"): c for c in source["cells"]}
     cells = []
     for cell in release["cells"]:
@@ -66,7 +67,7 @@ def test_a_class_round_trip(tmp_path, capsys):
     assert eve_scores["test_bc_policy"] == 3 and eve_scores["test_bc_loss"] == 0 and eve_scores["test_bc_easy"] == 0
     assert any("not handed in" in note for note in reports["eve"].attention)
     # Feedback exists for everyone and shows the grader call, not the checks.
-    html = (tmp_path / "course" / "feedback" / "ada" / "hw1" / "p2_flow_matching.html").read_text()
+    html = (tmp_path / "course" / "feedback" / "ada" / ASSIGNMENT / P2.replace(".ipynb", ".html")).read_text()
     feedback = unescape(re.sub(r"<[^>]+>", "", html))  # the code is syntax-highlighted span by span
     assert 'check("test_fm_sample")' in feedback
     # The visible checks are in the notebook on purpose; the hidden ones (autograder/checks) must not be.
@@ -109,6 +110,6 @@ def test_a_hanging_cell_and_a_dead_kernel_cost_only_their_own_cells(tmp_path):
     assert any("Kernel died in cell" in note for note in report.attention), report.attention
     assert any("Timeout" in note or "timeout" in note for note in report.attention), report.attention
     assert not any(note.startswith(classroom.UNGRADED) for note in report.attention), report.attention
-    graded = json.loads((tmp_path / "course" / "autograded" / "vic" / "hw1" / P1).read_text())
+    graded = json.loads((tmp_path / "course" / "autograded" / "vic" / ASSIGNMENT / P1).read_text())
     errors = [o.get("ename") for c in graded["cells"] for o in c.get("outputs", []) if o["output_type"] == "error"]
     assert "DeadKernelError" in errors

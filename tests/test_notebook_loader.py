@@ -1,16 +1,13 @@
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 import torch
 
+from autograder.repo import RELEASE_DIR as RELEASE
+from autograder.repo import SOURCE_DIR as SOURCE
 from flappy.notebook_loader import NotebookError, load_notebook, unfilled_blank
-
-ROOT = Path(__file__).resolve().parent.parent
-SOURCE = ROOT / "source" / "hw1"
-RELEASE = ROOT / "release" / "hw1"
 
 
 def test_source_notebooks_load_as_the_reference_solution():

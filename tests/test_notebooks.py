@@ -1,15 +1,12 @@
 """The notebooks as students and TAs meet them: the release runs unfilled, the answer key is complete."""
 
 import json
-from pathlib import Path
 
 import nbformat
 import pytest
 from nbclient import NotebookClient
 
-from flappy.course import NOTEBOOKS
-
-ROOT = Path(__file__).resolve().parent.parent
+from autograder.repo import NOTEBOOKS, RELEASE_DIR, SOLUTIONS_DIR, SOURCE_DIR
 
 
 def _errors(notebook):
@@ -24,7 +21,7 @@ def _errors(notebook):
 
 @pytest.mark.parametrize("name", NOTEBOOKS)
 def test_answer_key_has_outputs_figures_and_animations_and_no_errors(name):
-    notebook = json.loads((ROOT / "solutions" / "hw1" / name).read_text())
+    notebook = json.loads((SOLUTIONS_DIR / name).read_text())
     code = [c for c in notebook["cells"] if c["cell_type"] == "code"]
     assert all(c.get("execution_count") for c in code), "every code cell of the answer key has run"
     outputs = [o for c in code for o in c.get("outputs", [])]
@@ -35,8 +32,8 @@ def test_answer_key_has_outputs_figures_and_animations_and_no_errors(name):
 
 @pytest.mark.parametrize("name", NOTEBOOKS)
 def test_answer_key_is_the_current_source(name):
-    solution = json.loads((ROOT / "solutions" / "hw1" / name).read_text())
-    source = json.loads((ROOT / "source" / "hw1" / name).read_text())
+    solution = json.loads((SOLUTIONS_DIR / name).read_text())
+    source = json.loads((SOURCE_DIR / name).read_text())
     assert ["".join(c["source"]) for c in solution["cells"]] == ["".join(c["source"]) for c in source["cells"]], (
         "solutions/ is stale: run `make solutions` and commit it"
     )
@@ -45,9 +42,9 @@ def test_answer_key_is_the_current_source(name):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", NOTEBOOKS)
 def test_unfilled_release_runs_top_to_bottom_with_clear_errors(name, tmp_path):
-    notebook = nbformat.read(ROOT / "release" / "hw1" / name, as_version=4)
+    notebook = nbformat.read(RELEASE_DIR / name, as_version=4)
     client = NotebookClient(notebook, timeout=300, kernel_name="python3", allow_errors=True,
-                            resources={"metadata": {"path": str(ROOT / "release" / "hw1")}})
+                            resources={"metadata": {"path": str(RELEASE_DIR)}})
     client.execute()
     errors = _errors(notebook)
     kinds = {ename for _, ename in errors}

@@ -3,7 +3,8 @@ import pytest
 import torch
 
 from flappy import Expert, evaluate, record_rollout
-from flappy.rollout import episode_seeds
+from flappy.layout import episode_seeds
+from flappy.rollout import EVAL_SALT
 
 
 class TorchMidpoint(torch.nn.Module):
@@ -19,9 +20,9 @@ def test_torch_module_and_numpy_callable_see_the_same_episodes(midpoint_policy):
 
 
 def test_same_seed_same_courses_other_seed_other_courses():
-    assert episode_seeds(0, 5) == episode_seeds(0, 5)
-    assert episode_seeds(0, 5) != episode_seeds(1, 5)
-    assert episode_seeds(0, 3) == episode_seeds(0, 5)[:3]
+    assert episode_seeds(0, 5, EVAL_SALT) == episode_seeds(0, 5, EVAL_SALT)
+    assert episode_seeds(0, 5, EVAL_SALT) != episode_seeds(1, 5, EVAL_SALT)
+    assert episode_seeds(0, 3, EVAL_SALT) == episode_seeds(0, 5, EVAL_SALT)[:3]
 
 
 def test_policy_is_called_once_per_query_for_all_live_episodes(upper_gap_policy):

@@ -1,8 +1,8 @@
 """Course upkeep: regenerate ``release/`` with nbgrader, execute ``solutions/``, check freshness.
 
-    python -m flappy.course release     # nbgrader generate_assignment into release/
-    python -m flappy.course solutions   # execute source/ notebooks into solutions/ (the answer key)
-    python -m flappy.course check       # fail if release/ is not what source/ generates
+    python -m autograder.course release     # nbgrader generate_assignment into release/
+    python -m autograder.course solutions   # execute source/ notebooks into solutions/ (the answer key)
+    python -m autograder.course check       # fail if release/ is not what source/ generates
 
 Generation runs in a temporary copy of the course, so a failed run never leaves a
 half-written ``release/`` behind, and no gradebook is touched.
@@ -12,33 +12,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shutil
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
+from autograder.repo import ASSIGNMENT, NOTEBOOKS, ROOT, tool_env
 from flappy.files import atomic_open
-
-ROOT = Path(__file__).resolve().parent.parent
-ASSIGNMENT = "hw1"
-NOTEBOOKS = ("p1_behaviour_cloning.ipynb", "p2_flow_matching.ipynb")
-
-
-def tool_env(**extra: str) -> dict:
-    """Environment for the kit's subprocesses (nbgrader, kernels, grader processes).
-
-    The running interpreter's bin folder goes first on PATH, because nbgrader creates
-    its gradebook through ``alembic`` found there; the kit goes on PYTHONPATH, so a
-    kernel started in a course folder imports ``flappy`` and ``autograder``.
-    """
-    env = dict(os.environ)
-    env["PATH"] = str(Path(sys.executable).parent) + os.pathsep + env.get("PATH", "")
-    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
-    env.setdefault("MPLBACKEND", "Agg")
-    env.update(extra)
-    return env
 
 
 def make_course_folder(folder: Path, root: Path = ROOT) -> None:
@@ -110,7 +91,7 @@ def _write_json_atomically(path: Path, notebook: dict) -> None:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m flappy.course", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m autograder.course", description=__doc__.splitlines()[0])
     parser.add_argument("action", choices=("release", "solutions", "check"))
     args = parser.parse_args(argv)
     if args.action == "release":
