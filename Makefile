@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed
 # nbgrader calls alembic through PATH, so the venv's bin goes first.
 RUN := PATH="$(CURDIR)/$(BIN):$$PATH" MPLBACKEND=Agg
 
-.PHONY: demo test test-fast test-slow bench bench-train bench-marks bench-grade release solutions check-release venv clean
+.PHONY: demo test test-fast test-slow bench bench-train bench-marks bench-grade bench-bundle release solutions check-release student venv clean
 
 venv: $(STAMP)
 
@@ -31,6 +31,10 @@ release: $(STAMP)
 # The answer key: the instructor notebooks executed top to bottom, outputs kept.
 solutions: $(STAMP)
 	$(RUN) $(BIN)/python -m autograder.course solutions
+
+# A term's student bundle in dist/: the flappy wheel and the archive students download.
+student: $(STAMP)
+	$(RUN) $(BIN)/python -m autograder.student_bundle --out dist
 
 check-release: $(STAMP)
 	$(RUN) $(BIN)/python -m autograder.course check
@@ -61,5 +65,8 @@ bench-marks: $(STAMP)
 bench-grade: $(STAMP)
 	$(RUN) $(BIN)/python -m benchmarks.bench_grading
 
+bench-bundle: $(STAMP)
+	$(RUN) $(BIN)/python -m benchmarks.bench_bundle
+
 clean:
-	rm -rf $(VENV) results .pytest_cache demo_class
+	rm -rf $(VENV) results .pytest_cache demo_class dist

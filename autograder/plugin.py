@@ -8,7 +8,6 @@ its assertion message, written for the student, never the check's source.
 from __future__ import annotations
 
 import json
-import traceback
 from pathlib import Path
 
 import pytest
@@ -42,22 +41,20 @@ def defs(request):
 
 
 def student_message(excinfo) -> str:
-    """What a student should read about a failed check."""
-    error = excinfo.value
-    if isinstance(error, AssertionError):
-        return str(error).split("\nassert ")[0].strip() or "a check failed"
-    if isinstance(error, pytest.fail.Exception):
-        return str(error)
-    if isinstance(error, NotImplementedError):
-        from flappy.notebook_loader import unfilled_blank
+    """What a student should read about a failed check (the public checks' wording, for every check)."""
+    from flappy.public_checks import describe_failure
 
-        return f"{unfilled_blank(error) or 'a blank'} is not filled in yet (it raises NotImplementedError)"
-    where = ""
-    for frame in reversed(traceback.extract_tb(error.__traceback__)):
-        if " cell " in frame.filename:
-            where = f" (line {frame.lineno} of {frame.filename.strip('<>')})"
-            break
-    return f"your code raised {type(error).__name__}: {error}{where}"
+    if isinstance(excinfo.value, pytest.fail.Exception):
+        return str(excinfo.value)
+    return describe_failure(excinfo.value)
+
+
+def check_points(item) -> float:
+    """Points of a check: its ``points`` marker, or the ``points`` a public check was given."""
+    marker = item.get_closest_marker("points")
+    if marker:
+        return float(marker.args[0])
+    return float(getattr(getattr(item, "function", None), "points", 0.0))
 
 
 @pytest.hookimpl(hookwrapper=True)
@@ -65,8 +62,7 @@ def pytest_runtest_makereport(item, call):
     outcome = yield
     report = outcome.get_result()
     if report.when == "call" or (report.when == "setup" and report.failed):
-        marker = item.get_closest_marker("points")
-        points = float(marker.args[0]) if marker else 0.0
+        points = check_points(item)
         entry = {"check": item.name, "max_points": points, "passed": report.passed,
                  "points": points if report.passed else 0.0, "message": None}
         if report.failed and call.excinfo is not None:

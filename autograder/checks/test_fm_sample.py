@@ -1,54 +1,26 @@
-"""Task 2 of P2: FlowMatchingSchedule.sample integrates the model from N(0, I) with Euler steps."""
+"""Grading of Task 2 of P2 (FlowMatchingSchedule.sample): its public checks (flappy.public_checks.fm_sample) and the hidden ones here."""
 
 import pytest
 import torch
 
-from autograder.probes import Probe, shape
+from flappy.probes import Probe
 
-
-def _sample(defs, model, state, num_steps=20):
-    return defs.FlowMatchingSchedule(num_steps=num_steps).sample(model, state)
-
-
-@pytest.mark.points(1)
-def check_shape_range_and_no_graph(defs):
-    probe = Probe(lambda x, t: torch.full_like(x, 3.0))
-    out = _sample(defs, probe, torch.rand(5, 4), num_steps=4)
-    assert isinstance(out, torch.Tensor) and out.shape == (5, 20), (
-        f"for states of shape (5, 4) sample returned {shape(out)}; expected (5, 20)")
-    assert out.min() >= 0 and out.max() <= 1, (
-        f"sample returned values in [{out.min():.2f}, {out.max():.2f}]: clamp the result to [0, 1] at the end")
-    assert not out.requires_grad, "sample built an autograd graph: it should run under torch.no_grad()"
-
-
-@pytest.mark.points(1)
-def check_queries_at_i_over_n(defs):
-    for n in (1, 4, 20):
-        probe = Probe()
-        _sample(defs, probe, torch.rand(3, 4), num_steps=n)
-        expected = [round(i / n, 6) for i in range(n)]
-        assert len(probe.calls) == n, f"with num_steps = {n}, sample called the model {len(probe.calls)} times; expected {n}"
-        if probe.taus != expected:
-            first_wrong = next(i for i, (a, b) in enumerate(zip(probe.taus, expected)) if a != b)
-            raise AssertionError(
-                f"with num_steps = {n}, query {first_wrong} was at tau = {probe.taus[first_wrong]:g}; "
-                f"it should be at tau = {expected[first_wrong]:g} (the first query is at tau = 0)")
-        for call in probe.calls:
-            assert call["t"].shape == (3,), f"the model got t of shape {shape(call['t'])}; it expects one time per row, (3,)"
+# The public checks, graded here with the very code the student ran in the notebook.
+from flappy.public_checks.fm_sample import check_queries_at_i_over_n, check_shape_range_and_no_graph, sample_with  # noqa: F401
 
 
 @pytest.mark.points(1)
 def check_starts_from_standard_normal_noise(defs):
     probe = Probe()
     torch.manual_seed(0)
-    _sample(defs, probe, torch.rand(2000, 4), num_steps=2)
+    sample_with(defs, probe, torch.rand(2000, 4), num_steps=2)
     start = probe.calls[0]["x"]
     mean, std = start.mean().item(), start.std().item()
     assert abs(mean) < 0.05 and abs(std - 1) < 0.05, (
         f"sample started from numbers with mean {mean:.2f} and std {std:.2f}; it must start from N(0, I)"
         + (" (torch.rand is uniform; use torch.randn)" if abs(mean - 0.5) < 0.05 else ""))
     probe = Probe()
-    _sample(defs, probe, torch.empty(3, 4, device="meta"), num_steps=2)
+    sample_with(defs, probe, torch.empty(3, 4, device="meta"), num_steps=2)
     assert probe.calls[0]["x"].device.type == "meta", (
         "sample created its noise on another device than the state: pass device=state.device")
 
@@ -57,20 +29,20 @@ def check_starts_from_standard_normal_noise(defs):
 def check_euler_steps_and_one_clamp_at_the_end(defs):
     state = torch.rand(4, 4)
     probe = Probe(lambda x, t: torch.full_like(x, 0.3))
-    out = _sample(defs, probe, state, num_steps=5)
+    out = sample_with(defs, probe, state, num_steps=5)
     start = probe.calls[0]["x"]
     assert torch.allclose(out, (start + 0.3).clamp(0, 1), atol=1e-5), (
         "with a constant velocity of 0.3, Euler integration from tau = 0 to 1 should move the start by exactly 0.3")
     # Out of the box and back: +2 for the first five queries, -2 for the next five.
     counter = iter(range(1000))
     probe = Probe(lambda x, t: torch.full_like(x, 2.0 if next(counter) < 5 else -2.0))
-    out = _sample(defs, probe, state, num_steps=10)
+    out = sample_with(defs, probe, state, num_steps=10)
     start = probe.calls[0]["x"]
     assert torch.allclose(out, start.clamp(0, 1), atol=1e-5), (
         "the result depends on values clamped mid-flow: clamp once, after the last Euler step, not inside the loop")
     # A linear field: Euler multiplies by (1 + k / n) at every step.
     probe = Probe(lambda x, t: -0.5 * x)
-    out = _sample(defs, probe, state, num_steps=8)
+    out = sample_with(defs, probe, state, num_steps=8)
     start = probe.calls[0]["x"]
     expected = (start * (1 - 0.5 / 8) ** 8).clamp(0, 1)
     assert torch.allclose(out, expected, atol=1e-5), (

@@ -1,4 +1,7 @@
-"""Stand-in networks and policies the checks hand to a student's code, to watch what it does."""
+"""Stand-in networks and policies that checks hand to a student's code, to watch what it does.
+
+Used by the public checks (:mod:`flappy.public_checks`) and by the grader's hidden ones.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +10,10 @@ from torch import nn
 
 
 class Probe(nn.Module):
-    """A velocity network that records every call and answers with ``field(x, t)``."""
+    """A velocity network ``model(x (B, 20), state (B, 4), t (B,)) -> (B, 20)`` that records every call.
+
+    It answers with ``field(x, t)`` (zero velocity by default).
+    """
 
     def __init__(self, field=None):
         super().__init__()
@@ -16,11 +22,13 @@ class Probe(nn.Module):
         self.calls: list[dict] = []
 
     def forward(self, x, state, t):
-        self.calls.append({"x": x.detach().clone(), "state": state, "t": t.detach().clone() if hasattr(t, "detach") else t})
+        self.calls.append({"x": x.detach().clone(), "state": state,
+                           "t": t.detach().clone() if hasattr(t, "detach") else t})
         return self.field(x, t) + self.weight * 0.0
 
     @property
     def taus(self) -> list[float]:
+        """The flow time of each call (of its first row), rounded to 6 digits."""
         return [round(float(c["t"].reshape(-1)[0]), 6) for c in self.calls]
 
 
@@ -34,4 +42,5 @@ class Bundle(nn.Module):
 
 
 def shape(x) -> str:
+    """``x``'s shape as a tuple's text, or its type's name when it has no shape (for messages)."""
     return str(tuple(x.shape)) if hasattr(x, "shape") else type(x).__name__

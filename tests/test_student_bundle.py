@@ -1,0 +1,212 @@
+"""The student bundle: what it holds, that it gives nothing away, and that it installs and runs on its own."""
+
+import io
+import json
+import os
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from autograder import student_bundle
+from autograder.repo import P1_NOTEBOOK, ROOT, SOURCE_DIR
+from autograder.student_bundle import ARCHIVE_NAME, BUNDLE_NAME, BundleError, find_leaks
+
+
+@pytest.fixture(scope="module")
+def bundle(tmp_path_factory):
+    """``(wheel path, archive path)`` of a bundle built once for this module."""
+    return student_bundle.build(tmp_path_factory.mktemp("dist"))
+
+
+def _members(data: bytes) -> dict[str, bytes]:
+    with zipfile.ZipFile(io.BytesIO(data)) as zf:
+        return {name: zf.read(name) for name in zf.namelist()}
+
+
+def _zipped(files: dict[str, bytes]) -> bytes:
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w") as zf:
+        for name, data in files.items():
+            zf.writestr(name, data)
+    return buffer.getvalue()
+
+
+def test_the_bundle_holds_the_release_the_wheels_and_the_pins(bundle):
+    wheel, archive = bundle
+    members = _members(archive.read_bytes())
+    assert sorted(members) == sorted(f"{BUNDLE_NAME}/{p}" for p in (
+        "README.md", "requirements.txt", "hw1/p1_behaviour_cloning.ipynb", "hw1/p2_flow_matching.ipynb",
+        f"wheels/{wheel.name}", "wheels/flappy_hw1_lab-0.1.0-py3-none-any.whl"))
+    requirements = members[f"{BUNDLE_NAME}/requirements.txt"].decode().splitlines()
+    for pin in ("torch==2.13.0", "jupyterlab==4.6.7", "nbgrader==0.9.6", "gymnasium==1.4.0", "ipywidgets==8.1.9"):
+        assert pin in requirements
+    assert f"./wheels/{wheel.name}" in requirements
+    names = {line.split("==")[0].lower() for line in requirements if "==" in line}
+    assert not names & {"pytest", "pytest-xdist", "import-linter", "build"}, "instructor tools are not the students'"
+    library = _members(wheel.read_bytes())
+    assert {name.split("/")[0] for name in library} == {"flappy", "flappy-0.1.0.dist-info"}
+    assert f"{BUNDLE_NAME}/hw1/{P1_NOTEBOOK}" in members
+
+
+def test_the_same_sources_build_the_same_archive(bundle, tmp_path):
+    _, archive = bundle
+    _, again = student_bundle.build(tmp_path)
+    assert _members(again.read_bytes()) .keys() == _members(archive.read_bytes()).keys()
+    assert again.read_bytes() == archive.read_bytes()
+
+
+def test_the_bundle_gives_nothing_away(bundle):
+    wheel, archive = bundle
+    assert find_leaks({wheel.name: wheel.read_bytes(), archive.name: archive.read_bytes()}) == []
+
+
+def _solution_line(grade_id: str) -> str:
+    notebook = json.loads((SOURCE_DIR / P1_NOTEBOOK).read_text())
+    cell = next(c for c in notebook["cells"] if c["metadata"].get("nbgrader", {}).get("grade_id") == grade_id)
+    source = "".join(cell["source"])
+    region = source.split("### BEGIN SOLUTION\n", 1)[1].split("### END SOLUTION", 1)[0]
+    return max(region.splitlines(), key=len)
+
+
+def _plant_in_notebook(members: dict, line: str) -> None:
+    path = f"{BUNDLE_NAME}/hw1/{P1_NOTEBOOK}"
+    notebook = json.loads(members[path])
+    notebook["cells"][0]["source"] = list(notebook["cells"][0]["source"]) + ["\n", line]
+    members[path] = json.dumps(notebook, indent=1).encode()
+
+
+def _plant_in_wheel(members: dict, line: str) -> None:
+    path = next(p for p in members if p.startswith(f"{BUNDLE_NAME}/wheels/flappy-"))
+    library = _members(members[path])
+    library["flappy/plots.py"] += ("\n" + line + "\n").encode()
+    members[path] = _zipped(library)
+
+
+def _line_of(relative: str, contains: str) -> str:
+    return next(line for line in (ROOT / relative).read_text().splitlines() if contains in line)
+
+
+PLANTS = {
+    "solution line in a notebook": (lambda: _solution_line("bc_loss"), _plant_in_notebook, "a solution line"),
+    "model answer in a notebook": (lambda: _solution_line("written_bc_failure"), _plant_in_notebook,
+                                   "a model answer line"),
+    "hidden-test line in the wheel": (lambda: 'check("test_bc_policy")', _plant_in_wheel, "a hidden-test line"),
+    "hidden check in the wheel": (lambda: _line_of("autograder/checks/test_fm_sample.py", "def check_euler"),
+                                  _plant_in_wheel, "autograder/checks/test_fm_sample.py"),
+    "pass mark in the wheel": (lambda: _line_of("autograder/thresholds.py", "FM_HARD_MIN_MEAN ="), _plant_in_wheel,
+                               "autograder/thresholds.py"),
+    "bug catalogue in a notebook": (lambda: _line_of("autograder/bugs.py", "def expected"), _plant_in_notebook,
+                                    "autograder/bugs.py"),
+}
+
+
+@pytest.mark.parametrize("plant", sorted(PLANTS))
+def test_a_planted_leak_is_found(bundle, plant):
+    line, place, where = PLANTS[plant]
+    _, archive = bundle
+    members = _members(archive.read_bytes())
+    place(members, line())
+    leaks = find_leaks({ARCHIVE_NAME: _zipped(members)})
+    assert leaks and all(where in leak for leak in leaks), leaks
+
+
+def test_a_file_of_the_instructors_side_is_a_leak(bundle):
+    _, archive = bundle
+    members = _members(archive.read_bytes())
+    members[f"{BUNDLE_NAME}/autograder/checks/test_bc_easy.py"] = b"pass\n"
+    leaks = find_leaks({ARCHIVE_NAME: _zipped(members)})
+    assert leaks == [f"{ARCHIVE_NAME}/{BUNDLE_NAME}/autograder/checks/test_bc_easy.py: a file of the instructor's side"]
+
+
+def test_a_leaking_bundle_is_refused_and_nothing_is_written(monkeypatch, tmp_path):
+    real = student_bundle.assemble
+
+    def leaky(folder):
+        members = real(folder)
+        _plant_in_notebook(members, _solution_line("bc_policy"))
+        return members
+
+    monkeypatch.setattr(student_bundle, "assemble", leaky)
+    with pytest.raises(BundleError, match="would give away the instructor's side"):
+        student_bundle.build(tmp_path / "dist")
+    assert list((tmp_path / "dist").iterdir()) == []
+
+
+def _filled_with_reference_answers(release: Path) -> None:
+    """Put the reference answers of ``source/`` into the answer cells of a release notebook, in place."""
+    source = json.loads((SOURCE_DIR / release.name).read_text())
+    answers = {c["metadata"]["nbgrader"]["grade_id"]: c["source"] for c in source["cells"]
+               if c["metadata"].get("nbgrader", {}).get("solution")}
+    notebook = json.loads(release.read_text())
+    for cell in notebook["cells"]:
+        grade_id = cell["metadata"].get("nbgrader", {}).get("grade_id")
+        if grade_id in answers:
+            text = "".join(answers[grade_id])
+            cell["source"] = "".join(line for line in text.splitlines(keepends=True)
+                                     if line.strip() not in ("### BEGIN SOLUTION", "### END SOLUTION"))
+    release.write_text(json.dumps(notebook, indent=1))
+
+
+EXECUTE_P1 = """
+import sys, nbformat
+from nbclient import NotebookClient
+path = sys.argv[1]
+notebook = nbformat.read(path, as_version=4)
+NotebookClient(notebook, timeout=600, kernel_name="python3", resources={"metadata": {"path": "."}}).execute()
+nbformat.write(notebook, path)
+"""
+
+
+@pytest.mark.slow
+def test_the_bundle_installs_in_a_fresh_environment_and_p1_runs_there(bundle, tmp_path):
+    _, archive = bundle
+    with zipfile.ZipFile(archive) as zf:
+        zf.extractall(tmp_path)
+    home = tmp_path / BUNDLE_NAME
+    # Nothing of the kit: no PYTHONPATH, no working folder inside it, a home of its own.
+    env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path / "home"), "MPLBACKEND": "Agg",
+           "FLAPPY_CACHE_DIR": str(tmp_path / "cache"), "OMP_NUM_THREADS": "1",
+           "PIP_DISABLE_PIP_VERSION_CHECK": "1"}
+    base_python = getattr(sys, "_base_executable", sys.executable)
+    subprocess.run([base_python, "-m", "venv", ".venv"], cwd=home, env=env, check=True)
+    python = home / ".venv" / "bin" / "python"
+    done = subprocess.run([str(python), "-m", "pip", "install", "-q", "-r", "requirements.txt"], cwd=home, env=env,
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-3000:]
+
+    def run(*args, cwd=home):
+        return subprocess.run([str(python), *args], cwd=cwd, env=env, capture_output=True, text=True)
+
+    probe = run("-c", "import flappy, sys; print(flappy.__file__); import autograder")
+    assert str(home / ".venv") in probe.stdout and "No module named 'autograder'" in probe.stderr
+    settings = run("-c", "from nbgrader.apps.validateapp import ValidateApp\n"
+                         "app = ValidateApp(); app.load_config_file(); print(app.config.Execute.timeout)",
+                   cwd=tmp_path)
+    assert settings.stdout.strip().splitlines()[-1] == "300", settings.stdout + settings.stderr
+    extensions = run("-m", "jupyter", "server", "extension", "list")
+    listing = extensions.stdout + extensions.stderr
+    assert "nbgrader.server_extensions.formgrader disabled" in listing, listing
+    assert "nbgrader.server_extensions.validate_assignment enabled" in listing, listing
+    lab = run("-m", "jupyter", "labextension", "list")
+    assert "@jupyter/nbgrader:formgrader" in lab.stdout + lab.stderr
+
+    untouched = run("-m", "nbgrader", "validate", f"hw1/{P1_NOTEBOOK}")
+    assert "VALIDATION FAILED" in untouched.stdout and 'run_checks("test_bc_policy"' in untouched.stdout, (
+        untouched.stdout[-3000:])
+
+    notebook = home / "hw1" / P1_NOTEBOOK
+    _filled_with_reference_answers(notebook)
+    done = run("-c", EXECUTE_P1, notebook.name, cwd=notebook.parent)
+    assert done.returncode == 0, done.stderr[-3000:]
+    executed = json.loads(notebook.read_text())
+    outputs = [o for c in executed["cells"] for o in c.get("outputs", [])]
+    assert not [o for o in outputs if o["output_type"] == "error"]
+    text = "".join("".join(o.get("text", "")) for o in outputs)
+    easy = float(text.split("BC on easy: ")[1].split()[0])
+    hard = float(text.split("BC on hard:")[1].split()[0])
+    assert easy >= 900 and hard < 600, (easy, hard)
+    assert sum("image/png" in o.get("data", {}) for o in outputs) >= 4, "the figures render"
+    assert os.path.isdir(tmp_path / "cache"), "demonstrations went to the bundle's own cache"
