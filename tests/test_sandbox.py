@@ -354,25 +354,25 @@ def test_wall_limit_ends_run(scratch):
 
 def test_wall_limit_kills_children_and_grandchildren(scratch):
     marker = f"grandchild-{uuid.uuid4().hex}"
+    sleep_marker = f"1000.{uuid.uuid4().int % 10**12:012d}"  # a duration no other sleep has
     code = """
         import os, subprocess, sys
-        marker = sys.argv[1]
-        subprocess.Popen(["sleep", "1000", marker])
+        subprocess.Popen(["sleep", sys.argv[2]])
         if os.fork() == 0:
             os.setsid()  # leaves the process group: only the PID namespace can take it along
-            os.execv(sys.executable, [sys.executable, "-c", "import time; time.sleep(1000)", marker])
+            os.execv(sys.executable, [sys.executable, "-c", "import time; time.sleep(1000)", sys.argv[1]])
         print("started", flush=True)
         while True:
             pass
     """
-    with sandbox.start([sys.executable, "-c", textwrap.dedent(code), marker], scratch=scratch,
+    with sandbox.start([sys.executable, "-c", textwrap.dedent(code), marker, sleep_marker], scratch=scratch,
                        limits=Limits(wall_seconds=4)) as proc:
         assert proc.stdout.readline() == b"started\n"
-        assert "sleep" in host_processes_with(marker).values()
+        assert list(host_processes_with(sleep_marker).values()).count("sleep") == 1
         assert wait_until(lambda: len(pythons_with(marker)) == 2 or proc.poll() is not None)
         assert proc.wait(timeout=60) == -9
     assert proc.timed_out
-    assert wait_until_gone(marker) == {}
+    assert wait_until_gone(marker) == {} and wait_until_gone(sleep_marker) == {}
 
 
 def test_bidirectional_pipe_round_trip(scratch):

@@ -3,6 +3,7 @@
 import io
 import json
 import os
+import re
 import subprocess
 import sys
 import zipfile
@@ -187,11 +188,13 @@ def test_the_bundle_installs_in_a_fresh_environment_and_p1_runs_there(bundle, tm
                    cwd=tmp_path)
     assert settings.stdout.strip().splitlines()[-1] == "300", settings.stdout + settings.stderr
     extensions = run("-m", "jupyter", "server", "extension", "list")
-    listing = extensions.stdout + extensions.stderr
+    listing = re.sub(r"\x1b\[[0-9;]*m", "", extensions.stdout + extensions.stderr)  # without its colours
     assert "nbgrader.server_extensions.formgrader disabled" in listing, listing
     assert "nbgrader.server_extensions.validate_assignment enabled" in listing, listing
     lab = run("-m", "jupyter", "labextension", "list")
-    assert "@jupyter/nbgrader:formgrader" in lab.stdout + lab.stderr
+    disabled = re.sub(r"\x1b\[[0-9;]*m", "", lab.stdout + lab.stderr).partition("Disabled extensions:")[2]
+    for plugin in ("formgrader", "create-assignment", "assignment-list", "course-list"):
+        assert f"@jupyter/nbgrader:{plugin}" in disabled, lab.stdout + lab.stderr
 
     untouched = run("-m", "nbgrader", "validate", f"hw1/{P1_NOTEBOOK}")
     assert "VALIDATION FAILED" in untouched.stdout and 'run_checks("test_bc_policy"' in untouched.stdout, (
