@@ -78,6 +78,12 @@ BUGS = [
         "one Euler step too many", test_fm_sample=2),
     _p2("tau_plus_dt", "fm_schedule", TAU, TAU.replace("i * dt", "(i + 1) * dt"),
         "queries the model one step late", test_fm_sample=3),
+    _p2("while_tau_below_one", "fm_schedule", LOOP + TAU + STEP,
+        "        tau_value = 0.0\n        while tau_value < 1.0:\n"
+        "            tau = torch.full((batch,), tau_value, device=state.device)\n" + STEP
+        + "            tau_value += dt\n",
+        "a while loop on the summed time: one step too many for num_steps = 10 (right for 20, as graded)",
+        test_fm_sample=2),
     _p2("missing_device", "fm_schedule", START, "        x = torch.randn(batch, self.action_dim)\n",
         "noise created on the default device", test_fm_sample=3),
     _p2("missing_clamp", "fm_schedule", END, "        return x\n",
@@ -95,6 +101,9 @@ BUGS = [
         "velocity points to the noise", test_fm_interpolate=2, test_fm_hard=0),
     _p2("shared_noise", "fm_schedule", NOISE, "        noise = torch.randn_like(x1[:1]).expand_as(x1)\n",
         "one noise row for the whole batch", test_fm_interpolate=2, test_fm_hard=0),
+    _p2("unbroadcast_tau", "fm_schedule", "        t = t.reshape(-1, 1)\n", "",
+        "tau (B,) times x1 (B, 20) without a trailing axis: interpolate raises, and the loss is not blamed",
+        test_fm_interpolate=0, test_fm_hard=0),
     _p2("noise_not_resampled", "fm_schedule", NOISE,
         "        if getattr(self, '_noise', None) is None or self._noise.shape != x1.shape:\n"
         "            self._noise = torch.randn_like(x1)\n        noise = self._noise\n",
@@ -125,6 +134,9 @@ BUGS = [
 CORRECT_VARIANTS = [
     _p2("broadcast_with_none", "fm_schedule", "        t = t.reshape(-1, 1)\n", "        t = t[:, None]\n"),
     _p2("torch_lerp", "fm_schedule", LERP, "        x_t = torch.lerp(noise, x1, t)\n"),
+    _p2("noise_plus_t_times_difference", "fm_schedule", LERP, "        x_t = noise + t * (x1 - noise)\n"),
+    _p2("transposed_start_noise", "fm_schedule", START,
+        "        x = torch.randn(self.action_dim, batch, device=state.device).T\n"),
     _p2("explicit_mean", "fm_loss", LOSS, "    return ((policy.model(x_t, states, t) - velocity) ** 2).mean()\n"),
     _p2("interpolate_row_loop", "fm_schedule", LERP + "        return x_t, x1 - noise\n",
         "        rows = [t[i] * x1[i] + (1.0 - t[i]) * noise[i] for i in range(x1.shape[0])]\n"

@@ -79,7 +79,7 @@ def execute_solutions(root: Path = ROOT, timeout: int = 600) -> None:
         notebook = nbformat.read(source / name, as_version=4)
         client = NotebookClient(notebook, timeout=timeout, kernel_name="python3",
                                 resources={"metadata": {"path": str(source)}})
-        client.execute()
+        client.execute(env=tool_env())  # the hidden-test cells import this kit's grader
         _write_json_atomically(target / name, json.loads(nbformat.writes(notebook)))
         print(f"executed {name} -> {target.relative_to(root) / name}")
 

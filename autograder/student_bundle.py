@@ -119,7 +119,8 @@ def build_wheel(project: Path, parts: tuple[str, ...], out: Path) -> Path:
         done = subprocess.run([sys.executable, "-m", "build", "--wheel", "--no-isolation", "--outdir", str(out), "."],
                               cwd=tree, env=env, capture_output=True, text=True, stdin=subprocess.DEVNULL)
         if done.returncode != 0:
-            raise BundleError(f"building the wheel of {project.name} failed:\n{done.stdout[-2000:]}{done.stderr[-2000:]}")
+            raise BundleError(f"building the wheel of {project.name} failed:\n"
+                              f"{done.stdout[-2000:]}{done.stderr[-2000:]}")
     wheels = sorted(out.glob("*.whl"), key=lambda p: p.stat().st_mtime)
     return wheels[-1]
 

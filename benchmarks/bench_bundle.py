@@ -52,7 +52,8 @@ def main() -> None:
             "| what | median | runs |",
             "|---|---|---|",
             f"| flappy wheel | {wheel.stat().st_size / 1e3:.0f} kB | — |",
-            f"| student archive (wheels, notebooks, README, requirements) | {archive.stat().st_size / 1e3:.0f} kB | — |",
+            f"| student archive (wheels, notebooks, README, requirements) | {archive.stat().st_size / 1e3:.0f} kB "
+            "| — |",
             median_row("fresh venv + `pip install -r requirements.txt`", installs, "{:.0f}", " s"),
             median_row("installed environment on disk", venv_sizes, "{:.0f}", " MB"),
             "",

@@ -34,7 +34,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--seed", type=int, default=0, help="seed of training (and of the expert's choices)")
     parser.add_argument("--eval-seed", type=int, default=0, help="seed of the evaluation courses")
     parser.add_argument("--notebook", type=Path,
-                        help="the notebook whose blanks bc / bc_flow use (default: found by name in the working folder)")
+                        help="the notebook whose blanks bc / bc_flow use (default: found by name in the working "
+                        "folder)")
     parser.add_argument("--num-steps", type=_positive, default=20, help="Euler steps of bc_flow sampling")
     parser.add_argument("--results-dir", type=Path, default=Path("results"), help="where the results file goes")
     parser.add_argument("--json", action="store_true", help="end with one line of JSON")

@@ -62,7 +62,8 @@ class Demos:
 
 def _fingerprint() -> str:
     """Short hash of the code that decides what a demonstration contains."""
-    return source_digest("physics.py", "env.py", "layout.py", "expert.py", "demos.py", salt=str(ENV_VERSION)).hexdigest()[:12]
+    names = ("physics.py", "env.py", "layout.py", "expert.py", "demos.py")
+    return source_digest(*names, salt=str(ENV_VERSION)).hexdigest()[:12]
 
 
 def cache_dir() -> Path:

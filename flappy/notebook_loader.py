@@ -1,20 +1,21 @@
-"""Load a notebook's graded definitions as a module, without running the notebook.
+"""Load a notebook's answer cells as a module, without running the rest of the notebook.
 
 Only the nbgrader *answer* cells (``metadata.nbgrader.solution`` true and
-``grade`` false, i.e. the cells a student fills in) are read, and from those only
-the top-level ``import`` / ``from ... import`` statements, ``def`` and ``class``
-definitions, and assignments of plain literals. Training calls, plots and
-anything else in the notebook never run. An instructor's source notebook (with
-``### BEGIN SOLUTION`` markers) therefore loads as the reference solution, and a
-student's notebook as their own code.
+``grade`` false, i.e. the cells a student fills in) run, each whole and in
+notebook order, after a prelude that gives them the setup cell's names (torch,
+``nn``, ``F``, numpy, the chunk sizes). What runs from those cells in the kernel
+runs here too: a module-level ``DT = 1.0 / 20`` or ``_mix = torch.lerp`` beside a
+class works in both. Lines of IPython syntax (magics, shell escapes) are left out.
+Training calls, plots and everything else outside the answer cells never run. An
+instructor's source notebook (with ``### BEGIN SOLUTION`` markers) therefore loads
+as the reference solution, and a student's notebook as their own code.
 
-The CLI, the autograder and the tests all load blanks through this one function,
-so the reference code of each blank exists once: in ``source/``.
+The command line and any grader load a notebook's blanks through this one
+function, so what they run is what the notebook's answer cells say.
 """
 
 from __future__ import annotations
 
-import ast
 import json
 import types
 from pathlib import Path
@@ -27,9 +28,6 @@ from torch import nn
 import torch.nn.functional as F
 from flappy import ACTION_CHUNK, EXECUTE_STEPS, MAX_STEPS
 """
-
-_KEPT = (ast.Import, ast.ImportFrom, ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)
-
 
 class NotebookError(ValueError):
     """A notebook that cannot be loaded: the message says which file and cell, and what to do."""
@@ -56,38 +54,25 @@ def _read(path: Path) -> dict:
                             "re-download it or restore it from a checkpoint") from None
 
 
-def _definitions(source: str, filename: str) -> ast.Module:
-    """The kept top-level statements of one cell's source."""
-    # Lines that are IPython syntax (magics, shell escapes) are blanked, not parsed.
-    lines = ["" if line.lstrip().startswith(("%", "!")) else line for line in source.splitlines()]
+def without_ipython_syntax(source: str) -> str:
+    """``source`` with its lines of IPython syntax (``%magic``, ``!shell``) blanked, line numbers kept."""
+    return "\n".join("" if line.lstrip().startswith(("%", "!")) else line for line in source.splitlines())
+
+
+def _cell_code(source: str, filename: str):
+    """One answer cell's source, compiled as it runs in the kernel."""
     try:
-        tree = ast.parse("\n".join(lines), filename=filename)
+        return compile(without_ipython_syntax(source), filename, "exec")
     except SyntaxError as error:
         raise NotebookError(f"{filename}: syntax error on line {error.lineno}: {error.msg}. "
                             "Fix the cell so that it runs in the notebook.") from None
-    kept = []
-    for node in tree.body:
-        if isinstance(node, _KEPT):
-            kept.append(node)
-        elif isinstance(node, (ast.Assign, ast.AnnAssign)) and node.value is not None and _is_literal(node.value):
-            kept.append(node)
-    tree.body = kept
-    return tree
-
-
-def _is_literal(node: ast.AST) -> bool:
-    try:
-        ast.literal_eval(node)
-    except (ValueError, TypeError, SyntaxError, MemoryError, RecursionError):
-        return False
-    return True
 
 
 def load_notebook(path, name: str | None = None) -> types.ModuleType:
-    """A fresh module holding the graded definitions of the notebook at ``path``.
+    """A fresh module holding what the answer cells of the notebook at ``path`` define.
 
     Raises :class:`NotebookError` for a missing or unreadable notebook, a syntax
-    error in an answer cell, or an answer cell that fails while defining things.
+    error in an answer cell, or an answer cell that raises when it runs.
     """
     path = Path(path)
     notebook = _read(path)
@@ -99,14 +84,25 @@ def load_notebook(path, name: str | None = None) -> types.ModuleType:
     exec(compile(PRELUDE, f"<prelude of {path.name}>", "exec"), module.__dict__)
     for grade_id, source in cells:
         filename = f"<{path.name} cell {grade_id}>"
-        code = compile(_definitions(source, filename), filename, "exec")
+        code = _cell_code(source, filename)
         try:
             exec(code, module.__dict__)
         except Exception as error:
-            raise NotebookError(f"{filename} failed while defining its functions and classes: "
-                                f"{type(error).__name__}: {error}") from error
+            line = _line_in(error, filename)
+            raise NotebookError(f"{filename} raised {type(error).__name__} when it ran{line}: {error}") from error
     module.__answer_cells__ = [grade_id for grade_id, _ in cells]
     return module
+
+
+def _line_in(error: BaseException, filename: str) -> str:
+    """`` on line N`` for the deepest frame of ``error`` in ``filename``, or ``""``."""
+    line = ""
+    tb = error.__traceback__
+    while tb is not None:
+        if tb.tb_frame.f_code.co_filename == filename:
+            line = f" on line {tb.tb_lineno}"
+        tb = tb.tb_next
+    return line
 
 
 def unfilled_blank(error: BaseException) -> str | None:

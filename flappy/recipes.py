@@ -1,7 +1,7 @@
 """The course's training recipes: which data, which network, how long to train.
 
-The notebooks, the CLI, the autograder and the benchmarks all train through these
-two functions, with the blanks (``BCPolicy``, ``bc_loss``, ``FlowMatchingSchedule``,
+The notebooks, the command line and the grader all train through these two
+functions, with the blanks (``BCPolicy``, ``bc_loss``, ``FlowMatchingSchedule``,
 ``flow_matching_loss``) taken from a loaded notebook module.
 """
 

@@ -30,11 +30,14 @@ def test_task_points_match_the_notebook_cells():
 
 
 def test_check_points_add_up_to_the_task_points():
-    import re
+    import importlib
 
     for task in TASKS.values():
-        text = task.checks.read_text()
-        assert sum(float(p) for p in re.findall(r"@pytest.mark.points\(([\d.]+)\)", text)) == task.points, task.grade_id
+        module = importlib.import_module(f"autograder.checks.{task.grade_id}")
+        checks = [value for name, value in vars(module).items() if name.startswith("check_") and callable(value)]
+        points = [float(mark.args[0]) for check in checks for mark in getattr(check, "pytestmark", [])
+                  if mark.name == "points"] + [float(check.points) for check in checks if hasattr(check, "points")]
+        assert sum(points) == task.points, task.grade_id
 
 
 def test_reference_gets_full_marks_and_the_release_none_with_reasons():

@@ -38,11 +38,19 @@ def _notebook(tmp_path, *sources):
     return path
 
 
-def test_only_definitions_run(tmp_path):
-    path = _notebook(tmp_path, "%matplotlib inline\nK = 3\nprint('side effect')\nopen('/x', 'w')\n"
-                               "def f(x):\n    return x * K\nf(1)\n")
+def test_answer_cells_run_whole_as_in_the_kernel_and_nothing_else_runs(tmp_path):
+    # Module-level constants and helpers built from expressions work in the kernel, so they work here too;
+    # the notebook's last cell (not an answer cell) would raise SystemExit if it ran.
+    path = _notebook(tmp_path, "%matplotlib inline\nDT = 1.0 / 20\n_mix = torch.lerp\nSTEPS = int(1 / DT)\n",
+                     "def f(x):\n    return _mix(x, x + 1, DT) * STEPS\n")
     module = load_notebook(path)
-    assert module.f(2) == 6
+    assert module.STEPS == 20
+    assert float(module.f(torch.tensor(0.0))) == pytest.approx(1.0)
+
+
+def test_an_answer_cell_that_raises_when_it_runs_names_its_cell_and_line(tmp_path):
+    with pytest.raises(NotebookError, match=r"cell answer0> raised NameError when it ran on line 2: name 'DT'"):
+        load_notebook(_notebook(tmp_path, "import math\nSTEPS = int(1 / DT)\n"))
 
 
 @pytest.mark.parametrize(

@@ -1,4 +1,7 @@
-"""Grading of Task 2 of P1 (bc_loss): its public checks (flappy.public_checks.bc_loss) and the hidden ones here."""
+"""Grading of Task 2 of P1 (bc_loss).
+
+Its public checks come from flappy.public_checks.bc_loss; the hidden ones are here.
+"""
 
 
 # The public checks, graded here with the very code the student ran in the notebook.

@@ -1,4 +1,7 @@
-"""Grading of Task 1 of P1 (BCPolicy): its public checks (flappy.public_checks.bc_policy) and the hidden ones here."""
+"""Grading of Task 1 of P1 (BCPolicy).
+
+Its public checks come from flappy.public_checks.bc_policy; the hidden ones are here.
+"""
 
 
 # The public checks, graded here with the very code the student ran in the notebook.

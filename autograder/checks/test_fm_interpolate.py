@@ -1,4 +1,7 @@
-"""Grading of Task 1 of P2 (FlowMatchingSchedule.interpolate): its public checks (flappy.public_checks.fm_interpolate) and the hidden ones here."""
+"""Grading of Task 1 of P2 (FlowMatchingSchedule.interpolate).
+
+Its public checks come from flappy.public_checks.fm_interpolate; the hidden ones are here.
+"""
 
 import pytest
 import torch

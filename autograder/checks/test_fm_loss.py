@@ -1,4 +1,7 @@
-"""Grading of Task 3 of P2 (flow_matching_loss): its public checks (flappy.public_checks.fm_loss) and the hidden ones here."""
+"""Grading of Task 3 of P2 (flow_matching_loss).
+
+Its public checks come from flappy.public_checks.fm_loss; the hidden ones are here.
+"""
 
 import pytest
 import torch

@@ -1,4 +1,7 @@
-"""Grading of Task 2 of P2 (FlowMatchingSchedule.sample): its public checks (flappy.public_checks.fm_sample) and the hidden ones here."""
+"""Grading of Task 2 of P2 (FlowMatchingSchedule.sample).
+
+Its public checks come from flappy.public_checks.fm_sample; the hidden ones are here.
+"""
 
 import pytest
 import torch
@@ -6,7 +9,8 @@ import torch
 from flappy.probes import Probe
 
 # The public checks, graded here with the very code the student ran in the notebook.
-from flappy.public_checks.fm_sample import check_queries_at_i_over_n, check_shape_range_and_no_graph, sample_with  # noqa: F401
+from flappy.public_checks.fm_sample import check_queries_at_i_over_n, check_shape_range_and_no_graph  # noqa: F401
+from flappy.public_checks.fm_sample import sample_with, step_count_message
 
 
 @pytest.mark.points(1)
@@ -25,25 +29,44 @@ def check_starts_from_standard_normal_noise(defs):
         "sample created its noise on another device than the state: pass device=state.device")
 
 
+def _euler(start, velocity, n, clamp_every_step=False, clamp_at_the_end=True):
+    """Euler's ``x <- x + (1/n) velocity(i, x)`` from ``start`` (B, 20), clamped to [0, 1] as asked."""
+    x = start
+    for i in range(n):
+        x = x + velocity(i, x) / n
+        if clamp_every_step:
+            x = x.clamp(0, 1)
+    return x.clamp(0, 1) if clamp_at_the_end else x
+
+
+EULER_CASES = [
+    # (num_steps, velocity(i, x), what a wrong result means)
+    (5, lambda i, x: torch.full_like(x, 0.3),
+     "with a constant velocity of 0.3, Euler integration from tau = 0 to 1 should move the start by exactly 0.3"),
+    (10, lambda i, x: torch.full_like(x, 2.0 if i < 5 else -2.0),
+     "with a velocity of +2 for the first five of ten steps and -2 for the last five, sample should end where it "
+     "started (clamped to [0, 1])"),
+    (8, lambda i, x: -0.5 * x, "for the field v = -x / 2, sample does not match Euler's x <- x + (1/n) v(x, tau)"),
+]
+
+
 @pytest.mark.points(1)
 def check_euler_steps_and_one_clamp_at_the_end(defs):
     state = torch.rand(4, 4)
-    probe = Probe(lambda x, t: torch.full_like(x, 0.3))
-    out = sample_with(defs, probe, state, num_steps=5)
-    start = probe.calls[0]["x"]
-    assert torch.allclose(out, (start + 0.3).clamp(0, 1), atol=1e-5), (
-        "with a constant velocity of 0.3, Euler integration from tau = 0 to 1 should move the start by exactly 0.3")
-    # Out of the box and back: +2 for the first five queries, -2 for the next five.
-    counter = iter(range(1000))
-    probe = Probe(lambda x, t: torch.full_like(x, 2.0 if next(counter) < 5 else -2.0))
-    out = sample_with(defs, probe, state, num_steps=10)
-    start = probe.calls[0]["x"]
-    assert torch.allclose(out, start.clamp(0, 1), atol=1e-5), (
-        "the result depends on values clamped mid-flow: clamp once, after the last Euler step, not inside the loop")
-    # A linear field: Euler multiplies by (1 + k / n) at every step.
-    probe = Probe(lambda x, t: -0.5 * x)
-    out = sample_with(defs, probe, state, num_steps=8)
-    start = probe.calls[0]["x"]
-    expected = (start * (1 - 0.5 / 8) ** 8).clamp(0, 1)
-    assert torch.allclose(out, expected, atol=1e-5), (
-        "for the field v = -x / 2, sample does not match Euler's x <- x + (1/n) v(x, tau)")
+    for n, velocity, meaning in EULER_CASES:
+        calls = iter(range(10_000))
+        probe = Probe(lambda x, t: velocity(next(calls), x))
+        out = sample_with(defs, probe, state, num_steps=n)
+        mistake = step_count_message(n, len(probe.calls))
+        if mistake:
+            raise AssertionError(mistake)
+        start = probe.calls[0]["x"]
+        if torch.allclose(out, _euler(start, velocity, n), atol=1e-5):
+            continue
+        if torch.allclose(out, _euler(start, velocity, n, clamp_at_the_end=False), atol=1e-5):
+            raise AssertionError("sample returns the Euler result without clamping it: clamp it to [0, 1] once, "
+                                 "after the last step")
+        if torch.allclose(out, _euler(start, velocity, n, clamp_every_step=True), atol=1e-5):
+            raise AssertionError("sample clamps inside the loop, so the flow is cut off mid-way: clamp once, "
+                                 "after the last Euler step")
+        raise AssertionError(meaning)

@@ -17,8 +17,10 @@ In a notebook's graded cell::
 from __future__ import annotations
 
 import importlib
+import linecache
 import os
 import traceback
+import types
 
 
 def points(n: float):
@@ -51,6 +53,49 @@ class _Definitions:
             raise NameError(f"{name} is not defined yet: run the cell that defines it first") from None
 
 
+def _cell_file(value) -> str | None:
+    """The file IPython compiled the cell that defined ``value`` (a function or class) under, if any."""
+    functions = [value] if callable(value) and hasattr(value, "__code__") else []
+    if isinstance(value, type):
+        for member in vars(value).values():
+            member = getattr(member, "__func__", getattr(member, "fget", member))
+            if hasattr(member, "__code__"):
+                functions.append(member)
+    for function in functions:
+        filename = function.__code__.co_filename
+        if linecache.getlines(filename):
+            return filename
+    return None
+
+
+def as_the_grader_sees_it(names, namespace: dict):
+    """The cells that define ``names`` in ``namespace``, run again as the grader runs them, as ``defs``.
+
+    The grader runs a notebook's answer cells, and only those, after a prelude of the
+    setup cell's imports. Here the cells are found by the definitions they made in the
+    kernel (IPython keeps each cell's source), and run the same way in a fresh module,
+    so code a cell needs from outside the answer cells fails here as it would there.
+    ``None`` when a cell's source cannot be found (then the kernel's namespace is used).
+    """
+    from flappy.notebook_loader import PRELUDE, without_ipython_syntax
+
+    module = types.ModuleType("as_graded")
+    exec(compile(PRELUDE, "<prelude>", "exec"), module.__dict__)
+    done = set()
+    for name in names:
+        if name not in namespace:
+            return _Definitions(namespace)  # the check itself says what is missing
+        filename = _cell_file(namespace[name])
+        if filename is None:
+            return None
+        if filename in done:
+            continue
+        done.add(filename)
+        source = without_ipython_syntax("".join(linecache.getlines(filename)))
+        exec(compile(source, f"<the answer cell of {name}>", "exec"), module.__dict__)
+    return module
+
+
 def describe_failure(error: BaseException) -> str:
     """What a student should read about a check that raised ``error``."""
     from flappy.notebook_loader import unfilled_blank
@@ -67,34 +112,46 @@ def describe_failure(error: BaseException) -> str:
     return f"your code raised {type(error).__name__}: {error}{where}"
 
 
-def public_checks(task: str) -> list:
-    """The public checks of ``task`` (a graded cell's id such as ``"test_fm_sample"``), in order."""
-    name = task.removeprefix("test_")
+def _task_module(task: str):
     try:
-        module = importlib.import_module(f"{__name__}.{name}")
+        return importlib.import_module(f"{__name__}.{task.removeprefix('test_')}")
     except ModuleNotFoundError:
         raise ValueError(f"no public checks for {task!r}") from None
-    return list(module.CHECKS)
+
+
+def public_checks(task: str) -> list:
+    """The public checks of ``task`` (a graded cell's id such as ``"test_fm_sample"``), in order."""
+    return list(_task_module(task).CHECKS)
 
 
 def run_checks(task: str, namespace: dict) -> None:
-    """Run the public checks of ``task`` on the definitions in ``namespace``; raise ``ChecksFailed`` if any fails.
+    """Run the public checks of ``task`` on the notebook's definitions; raise ``ChecksFailed`` if any fails.
 
-    Prints one line per check. Under ``nbgrader autograde`` nothing runs here: the
-    grader runs the same checks, and its hidden ones, on the notebook file.
+    The checks run on what the grader will see: the answer cells that define the
+    task's names, run again apart from the rest of the kernel (see
+    :func:`as_the_grader_sees_it`). Prints one line per check. Under ``nbgrader
+    autograde`` nothing runs here: the grader runs the same checks, and its hidden
+    ones, on the notebook file.
     """
     if os.environ.get("NBGRADER_EXECUTION") == "autograde":
         print(f"{task}: graded on your notebook file by the grader")
         return
-    checks = public_checks(task)
-    defs = _Definitions(namespace)
+    module = _task_module(task)
+    checks = list(module.CHECKS)
+    try:
+        defs = as_the_grader_sees_it(module.NEEDS, namespace)
+    except Exception as error:  # the cell itself fails when run apart: the grader would fail the same way
+        raise ChecksFailed(_outside_the_answer_cells(error, namespace) or describe_failure(error)) from None
+    if defs is None:
+        print("  (the cells' sources were not found; checking the kernel's definitions instead)")
+        defs = _Definitions(namespace)
     failed = []
     for check in checks:
         title = check.__name__.removeprefix("check_").replace("_", " ")
         try:
             check(defs)
         except Exception as error:  # a student's code may raise anything; each check reports its own
-            message = describe_failure(error)
+            message = _outside_the_answer_cells(error, namespace) or describe_failure(error)
             failed.append(message)
             print(f"  FAILED  {title}: {message}")
         else:
@@ -102,3 +159,17 @@ def run_checks(task: str, namespace: dict) -> None:
     if failed:
         raise ChecksFailed(f"{failed[0]} [{len(failed)} of {len(checks)} public checks of {task} failed]")
     print(f"{task}: all {len(checks)} public checks passed (the grader runs these and hidden ones)")
+
+
+def _outside_the_answer_cells(error: BaseException, namespace: dict) -> str | None:
+    """For a NameError of a name the kernel has but the answer cells do not define, what to do about it."""
+    name = getattr(error, "name", None)
+    if not isinstance(error, NameError) or name not in namespace:
+        return None
+    where = ""
+    for frame in reversed(traceback.extract_tb(error.__traceback__)):
+        if frame.filename.startswith("<the answer cell of "):
+            where = f" (line {frame.lineno} of {frame.filename.strip('<>')})"
+            break
+    return (f"`{name}` is defined in your kernel but outside the answer cells{where}: the grader runs only the "
+            f"cells marked YOUR CODE HERE, so define `{name}` inside one of them")

@@ -43,3 +43,6 @@ def check_mean_squared_error(defs):
 
 
 CHECKS = [check_scalar_that_backpropagates, check_mean_squared_error]
+
+# The notebook definitions these checks use, in the order their cells come.
+NEEDS = ("bc_loss",)

@@ -40,3 +40,6 @@ def check_three_linear_layers(defs):
 
 
 CHECKS = [check_shapes, check_outputs_are_target_heights, check_three_linear_layers]
+
+# The notebook definitions these checks use, in the order their cells come.
+NEEDS = ("BCPolicy",)

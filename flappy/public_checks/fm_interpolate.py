@@ -10,7 +10,13 @@ from flappy.public_checks import points
 
 def interpolate_pair(defs, x1, t, schedule=None):
     """``schedule.interpolate(x1 (B, 20), t (B,))``, checked to be a pair ``(x_t, velocity)``."""
-    out = (schedule or defs.FlowMatchingSchedule()).interpolate(x1, t)
+    try:
+        out = (schedule or defs.FlowMatchingSchedule()).interpolate(x1, t)
+    except RuntimeError as error:
+        if "must match the size" not in str(error):
+            raise
+        raise AssertionError(f"interpolate raised RuntimeError: {error}. t has shape (B,), one time per row: give it "
+                             "a trailing axis (t.reshape(-1, 1)) before multiplying a (B, 20) tensor") from None
     assert isinstance(out, (tuple, list)) and len(out) == 2, (
         f"interpolate returned {type(out).__name__}; it must return a pair (x_t, velocity)")
     return out
@@ -23,7 +29,8 @@ def check_shapes_dtype_and_device(defs):
         for name, value in (("x_t", x_t), ("velocity", v)):
             assert isinstance(value, torch.Tensor) and value.shape == (6, 20), (
                 f"for x1 of shape (6, 20), {name} has shape {shape(value)}; expected (6, 20)")
-            assert value.dtype == dtype, f"for x1 of dtype {dtype}, {name} came back as {value.dtype}: make the noise like x1"
+            assert value.dtype == dtype, (
+                f"for x1 of dtype {dtype}, {name} came back as {value.dtype}: make the noise like x1")
     x_t, v = interpolate_pair(defs, torch.empty(3, 20, device="meta"), torch.empty(3, device="meta"))
     assert x_t.device.type == "meta" and v.device.type == "meta", (
         "interpolate made a tensor on another device than x1: create the noise on x1's device (torch.randn_like(x1))")
@@ -43,3 +50,6 @@ def check_velocity_and_one_time_per_row(defs):
 
 
 CHECKS = [check_shapes_dtype_and_device, check_velocity_and_one_time_per_row]
+
+# The notebook definitions these checks use, in the order their cells come.
+NEEDS = ("FlowMatchingSchedule",)

@@ -30,8 +30,9 @@ def loss_with(defs, probe, schedule, batch=64):
 
 @points(1)
 def check_scalar_that_backpropagates(defs):
+    # A known schedule, not the student's: a bug of interpolate must not cost the loss its points.
     probe = Probe(lambda x, t: torch.zeros_like(x))
-    loss = loss_with(defs, probe, defs.FlowMatchingSchedule())
+    loss = loss_with(defs, probe, KnownSchedule())
     assert isinstance(loss, torch.Tensor) and loss.ndim == 0, "flow_matching_loss must return a scalar tensor"
     loss.backward()
     assert probe.weight.grad is not None, "the loss does not backpropagate into policy.model"
@@ -52,3 +53,6 @@ def check_one_uniform_time_per_row(defs):
 
 
 CHECKS = [check_scalar_that_backpropagates, check_one_uniform_time_per_row]
+
+# The notebook definitions these checks use, in the order their cells come.
+NEEDS = ("flow_matching_loss",)

@@ -24,20 +24,36 @@ def check_shape_range_and_no_graph(defs):
     assert not out.requires_grad, "sample built an autograd graph: it should run under torch.no_grad()"
 
 
+def step_count_message(n: int, calls: int) -> str | None:
+    """What is wrong when ``sample`` with ``num_steps = n`` called the model ``calls`` times, or None."""
+    if calls == n:
+        return None
+    if calls == n + 1:
+        return (f"with num_steps = {n}, sample called the model {calls} times, one too many: take exactly num_steps "
+                "Euler steps (for i in range(self.num_steps)); a `while tau < 1` loop that adds dt can overshoot, "
+                "because the rounded steps can add up to just under 1")
+    return f"with num_steps = {n}, sample called the model {calls} times; it should be {n}, once per Euler step"
+
+
 @points(1)
 def check_queries_at_i_over_n(defs):
-    for n in (1, 4, 20):
+    for n in (1, 4, 10, 20):
         probe = Probe()
         sample_with(defs, probe, torch.rand(3, 4), num_steps=n)
         expected = [round(i / n, 6) for i in range(n)]
-        assert len(probe.calls) == n, f"with num_steps = {n}, sample called the model {len(probe.calls)} times; expected {n}"
+        wrong_count = step_count_message(n, len(probe.calls))
+        assert wrong_count is None, wrong_count
         if probe.taus != expected:
             first_wrong = next(i for i, (a, b) in enumerate(zip(probe.taus, expected)) if a != b)
             raise AssertionError(
                 f"with num_steps = {n}, query {first_wrong} was at tau = {probe.taus[first_wrong]:g}; "
                 f"it should be at tau = {expected[first_wrong]:g} (the first query is at tau = 0)")
         for call in probe.calls:
-            assert call["t"].shape == (3,), f"the model got t of shape {shape(call['t'])}; it expects one time per row, (3,)"
+            assert call["t"].shape == (3,), (
+                f"the model got t of shape {shape(call['t'])}; it expects one time per row, (3,)")
 
 
 CHECKS = [check_shape_range_and_no_graph, check_queries_at_i_over_n]
+
+# The notebook definitions these checks use, in the order their cells come.
+NEEDS = ("FlowMatchingSchedule",)
