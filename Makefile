@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed
 # nbgrader calls alembic through PATH, so the venv's bin goes first.
 RUN := PATH="$(CURDIR)/$(BIN):$$PATH" MPLBACKEND=Agg
 
-.PHONY: demo test test-fast test-slow bench bench-train bench-marks bench-grade bench-bundle release solutions check-release student venv clean
+.PHONY: demo system-deps test test-fast test-slow bench bench-train bench-marks bench-grade bench-bundle release solutions check-release student venv clean
 
 venv: $(STAMP)
 
@@ -45,12 +45,20 @@ test: test-fast test-slow
 # grader processes, which share two cores better this way than one worker with two threads.
 PYTEST := OMP_NUM_THREADS=1 $(BIN)/python -m pytest -n 2
 
+# System tools beside Python: bubblewrap, the grader's sandbox. Installed with apt-get where
+# the command runs as root on Debian (as CI does); otherwise one line names the package.
+system-deps:
+	@command -v bwrap >/dev/null 2>&1 || { \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	    apt-get update -qq && apt-get install -y -qq bubblewrap >/dev/null; \
+	  else echo "the grader's sandbox needs bubblewrap: install the package 'bubblewrap' (e.g. sudo apt-get install bubblewrap)"; exit 1; fi; }
+
 # The layering contracts of pyproject.toml first (the student library imports nothing of the grader).
-test-fast: $(STAMP)
+test-fast: $(STAMP) system-deps
 	$(RUN) $(BIN)/lint-imports
 	$(RUN) $(PYTEST) -m "not slow" -q
 
-test-slow: $(STAMP)
+test-slow: $(STAMP) system-deps
 	$(RUN) $(PYTEST) -m slow -q --durations=12
 
 bench: $(STAMP)

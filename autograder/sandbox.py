@@ -2,25 +2,29 @@
 
 One job: start a command so that it
 
-* runs as an unprivileged user (uid/gid 65534, "nobody"), also when the caller is root;
+* runs as an unprivileged user (uid/gid 65534, "nobody"), also when the caller is root,
+  with no capabilities and no way to gain any (no_new_privs);
 * has no network: its own network namespace, with only a loopback that no host service
   listens on;
 * sees only the Python interpreter and its virtualenv (read-only), the system software
   in ``/usr`` (read-only), the paths the caller names (read-only), one writable scratch
-  folder, a fresh ``/proc`` of its own PID namespace and a minimal ``/dev`` (null, zero,
-  full, random, urandom, tty); nothing else of the host: no ``/root``, no ``/home``, no
-  ``/etc`` (but the dynamic linker's cache), no repository, no ``/tmp``, no ``/sys``;
+  folder, a ``/proc`` of its own PID namespace (no host process in it) and bwrap's
+  minimal ``/dev`` (null, zero, full, random, urandom, tty, pts, an unwritable shm);
+  nothing else of the host: no ``/root``, ``/home``, ``/var``, ``/sys``, no repository,
+  no ``/etc`` but the dynamic linker's cache, and an empty, unwritable ``/tmp``;
 * has resource limits (rlimits): address space, CPU seconds, processes (threads
   included), size of any one file it writes; the parent keeps at most
   ``output_bytes`` of what it prints and kills it when it prints more;
-* dies with everything it started at a wall-clock limit, or when the parent dies: it
-  runs in a PID namespace, and when its first process goes, the kernel kills the rest;
+* dies with everything it started at a wall-clock limit, or when the caller's process
+  dies: it runs in a PID namespace, and when its first process goes, the kernel kills
+  the rest, grandchildren that left the process group included;
 * talks to the parent through pipes: its stdin and stdout are the parent's, stderr goes
   to a bounded buffer.
 
-How: ``bwrap`` (bubblewrap, Debian package ``bubblewrap``) builds the namespaces and the
-filesystem view; ``setpriv`` and ``prlimit`` (util-linux, on every Debian) drop to the
-unprivileged user and set the limits inside it. Two cases:
+How: ``bwrap`` (bubblewrap, Debian package ``bubblewrap``, 0.8 or later) builds the
+namespaces and the filesystem view; ``setpriv``, ``prlimit`` (util-linux) and ``timeout``
+(coreutils), on every Debian, drop to the unprivileged user, set the limits and stand
+guard inside it. Two cases:
 
 * caller is root: ``bwrap`` runs with root's privileges, so it can show paths that only
   root can reach (here the interpreter lives under ``/root``, mode 0700); inside,
@@ -29,12 +33,18 @@ unprivileged user and set the limits inside it. Two cases:
   process limit count only this sandbox's processes (an rlimit on processes counts per
   user and namespace, and all sandboxes share uid 65534), and forbids creating further
   user namespaces (``--disable-userns``), which would open much of the kernel to the
-  student's code.
+  student's code. (One bwrap with ``--unshare-user --uid 65534`` would not do: outside
+  the namespace the code would still be uid 0, whose processes no rlimit counts.)
 * caller is not root: one ``bwrap`` in a user namespace, the code appearing as uid 65534
   (outside it is the caller's uid, which has no privileges anyway).
 
-A file the caller names is visible only if uid 65534 may read it (when the caller is
-root): :func:`start` checks the mode of each path it binds and says so.
+When the caller is root the code reads as uid 65534, so a path the caller names must be
+readable by "others": :func:`start` checks the mode of each path it binds and says so.
+
+The wall limit is kept by the parent (a thread per sandbox kills it); ``timeout`` inside
+kills it BACKSTOP_SECONDS later if the parent could not, e.g. because it died while bwrap
+was still setting up, before bwrap's own --die-with-parent was armed. (The code could kill
+or stop that ``timeout``, which runs as its user; the parent's kill is the one to trust.)
 
 What the limits cannot do, stated once here:
 
@@ -46,6 +56,8 @@ What the limits cannot do, stated once here:
 * ``cpu_seconds`` counts per process: a sandbox of N processes may use N times it before
   the wall limit ends them all.
 * No seccomp filter: the code may make any system call its unprivileged user may.
+* No writable ``/tmp`` or ``/dev/shm``: TMPDIR points at the scratch folder, and
+  multiprocessing's semaphores (which need ``/dev/shm``) do not work.
 
 Example::
 
@@ -73,6 +85,8 @@ import subprocess
 import sys
 import tempfile
 import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Sequence
@@ -80,7 +94,7 @@ from typing import Mapping, Sequence
 __all__ = ["Limits", "Result", "SandboxProcess", "SandboxUnavailable", "check_available", "run", "start"]
 
 UID = GID = 65534  # "nobody" on Debian; the sandboxed code's user and group
-INSTALL_HINT = "run `apt-get install -y bubblewrap` as root"
+BACKSTOP_SECONDS = 2  # after the wall limit, the sandbox kills itself if its parent did not
 
 
 class SandboxUnavailable(RuntimeError):
@@ -141,8 +155,8 @@ class Result:
 def _tool(name: str) -> str:
     path = shutil.which(name, path="/usr/bin:/bin:/usr/sbin:/sbin")
     if path is None:
-        fix = INSTALL_HINT if name == "bwrap" else "run `apt-get install -y util-linux` as root"
-        raise SandboxUnavailable(f"{name} is not installed ({'bubblewrap' if name == 'bwrap' else 'util-linux'}): {fix}")
+        package = {"bwrap": "bubblewrap", "timeout": "coreutils"}.get(name, "util-linux")
+        raise SandboxUnavailable(f"{name} is not installed: run `apt-get install -y {package}` as root")
     return os.path.realpath(path)
 
 
@@ -173,7 +187,10 @@ def _readable_by_sandbox(path: Path) -> None:
 def _command(argv, scratch: Path, read_only: Sequence[Path], limits: Limits) -> list[str]:
     root = os.geteuid() == 0
     bwrap = _tool("bwrap")
-    cmd = [bwrap, "--die-with-parent", "--new-session", "--unshare-pid", "--unshare-net", "--unshare-ipc",
+    # No --new-session: Popen's start_new_session already leaves the caller's terminal
+    # behind, and this way the PID namespace's first process stays in bwrap's process
+    # group, so that kill() reaches it even before it has set up --die-with-parent.
+    cmd = [bwrap, "--die-with-parent", "--unshare-pid", "--unshare-net", "--unshare-ipc",
            "--unshare-uts", "--unshare-cgroup-try", "--hostname", "sandbox"]
     if not root:
         cmd += ["--unshare-user", "--disable-userns", "--uid", str(UID), "--gid", str(GID)]
@@ -220,9 +237,12 @@ def _command(argv, scratch: Path, read_only: Sequence[Path], limits: Limits) -> 
                 "--bounding-set=-all", "--no-new-privs", "--",
                 bwrap, "--unshare-user", "--disable-userns", "--uid", str(UID), "--gid", str(GID),
                 "--dev-bind", "/", "/", "--chdir", str(scratch), "--"]
-    # Limits last, inside the innermost user namespace (see the module's docstring).
+    # Limits last, inside the innermost user namespace (see the module's docstring). The
+    # parent kills at wall_seconds; `timeout` is the backstop for a parent that died first
+    # (when the command ends, the rest of the sandbox goes with it).
     cmd += [_tool("prlimit"), f"--as={limits.memory_bytes}", f"--cpu={limits.cpu_seconds}:{limits.cpu_seconds + 1}",
-            f"--nproc={limits.processes}", f"--fsize={limits.file_bytes}", "--core=0", "--"]
+            f"--nproc={limits.processes}", f"--fsize={limits.file_bytes}", "--core=0", "--",
+            _tool("timeout"), "--signal=KILL", f"{limits.wall_seconds + BACKSTOP_SECONDS:.3f}"]
     return cmd + [os.fspath(a) for a in argv]
 
 
@@ -261,6 +281,7 @@ class SandboxProcess(subprocess.Popen):
         self.timed_out = False
         self.output_exceeded = False
         self._stderr_buffer = bytearray()
+        self._started = time.monotonic()
         super().__init__(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          env=env, cwd="/", close_fds=True, start_new_session=True)
         stderr, self.stderr = self.stderr, None
@@ -280,6 +301,8 @@ class SandboxProcess(subprocess.Popen):
     def _watch_clock(self) -> None:
         try:
             self.wait(timeout=self.limits.wall_seconds)
+            if time.monotonic() - self._started >= self.limits.wall_seconds:
+                self.timed_out = True  # the in-sandbox backstop was quicker than this thread
         except subprocess.TimeoutExpired:
             self.timed_out = True
             self.kill()
@@ -313,7 +336,7 @@ def _availability_problem() -> str | None:
     if not sys.platform.startswith("linux"):
         return f"the sandbox needs Linux (bubblewrap), this is {sys.platform}"
     try:
-        for tool in ("bwrap", "setpriv", "prlimit"):
+        for tool in ("bwrap", "setpriv", "prlimit", "timeout"):
             _tool(tool)
     except SandboxUnavailable as missing:
         return str(missing)
@@ -326,12 +349,14 @@ def _availability_problem() -> str | None:
             limits = Limits(wall_seconds=60, memory_bytes=512 * 1024**2)
             result = _collect(_launch([sys.executable, "-I", "-c", probe], scratch, [], [], limits, None), b"")
         except (OSError, ValueError) as error:
-            return f"bubblewrap could not start: {error}"
+            return f"cannot start a trivial sandbox: {error}"
     expected = f"{UID} {sys.prefix}"
     if result.returncode == 0 and result.stdout.decode(errors="replace").strip() == expected:
         return None
     said = (result.stderr.decode(errors="replace").strip().splitlines() or ["no message"])[-1]
-    if "namespace" in said or "Operation not permitted" in said or "No space left" in said:
+    if "Unknown option" in said:
+        return f"bubblewrap is too old ({said}): 0.8 or later is needed (Debian 12's): `apt-get install -y bubblewrap`"
+    if any(sign in said for sign in ("namespace", "uid map", "Operation not permitted", "No space left")):
         return (f"bubblewrap cannot create namespaces here ({said}): allow unprivileged user namespaces, "
                 "e.g. `sysctl -w kernel.unprivileged_userns_clone=1 user.max_user_namespaces=10000` as root")
     return f"bubblewrap failed to start a trivial sandbox (exit {result.returncode}: {said})"
@@ -358,6 +383,9 @@ def start(argv: Sequence[str | os.PathLike], *, scratch: Path, read_only: Sequen
     The interpreter (``sys.executable``), its virtualenv and ``/usr`` are always visible,
     read-only, at their own paths, so ``[sys.executable, "-m", module]`` works. The caller
     must close or kill the process (a ``with`` block does); the wall limit runs from now.
+    Reading stdout is the caller's job: bound each read (``readline(limit)``), and keep the
+    pipe drained, or the command blocks on a full pipe until its wall limit. What the code
+    leaves in scratch is the student's: expect symlinks, FIFOs and large files there.
     """
     if not argv:
         raise ValueError("argv is empty")
@@ -378,12 +406,36 @@ def start(argv: Sequence[str | os.PathLike], *, scratch: Path, read_only: Sequen
     return _launch(argv, scratch, paths, [Path(p).absolute() for p in pythonpath], limits, env)
 
 
+# bwrap's --die-with-parent (PR_SET_PDEATHSIG) fires when the *thread* that started it
+# ends, so a sandbox started from a short-lived thread would die with that thread. All
+# sandboxes are therefore started from one thread that lives as long as the interpreter
+# (one per process: a forked child makes its own): they die with the caller's process.
+_launcher: ThreadPoolExecutor | None = None
+_launcher_lock = threading.Lock()
+
+
+def _forget_launcher_after_fork() -> None:
+    global _launcher, _launcher_lock
+    _launcher, _launcher_lock = None, threading.Lock()
+
+
+os.register_at_fork(after_in_child=_forget_launcher_after_fork)
+
+
+def _on_launcher(function, *args):
+    global _launcher
+    with _launcher_lock:
+        if _launcher is None:
+            _launcher = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sandbox-launcher")
+    return _launcher.submit(function, *args).result()
+
+
 def _launch(argv, scratch: Path, paths: list[Path], pythonpath: list[Path], limits: Limits, env) -> SandboxProcess:
     command = _command(argv, scratch, paths, limits)
     if os.geteuid() == 0:
         os.chown(scratch, UID, GID)
         os.chmod(scratch, 0o700)
-    return SandboxProcess(command, _environment(scratch, pythonpath, env), limits)
+    return _on_launcher(SandboxProcess, command, _environment(scratch, pythonpath, env), limits)
 
 
 def run(argv: Sequence[str | os.PathLike], *, scratch: Path, read_only: Sequence[Path] = (),

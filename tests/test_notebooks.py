@@ -54,3 +54,56 @@ def test_unfilled_release_runs_top_to_bottom_with_clear_errors(name, tmp_path):
     assert all(str(cell_id).startswith(("test_", "checks_")) for cell_id, ename in errors if ename == "NotImplementedError")
     last = notebook.cells[-1]
     assert last.cell_type == "markdown"  # the written answer is still there to fill in
+
+
+def _code_cell(notebook: str, grade_id: str) -> str:
+    cells = json.loads((SOURCE_DIR / notebook).read_text())["cells"]
+    return next("".join(c["source"]) for c in cells if c["metadata"].get("nbgrader", {}).get("grade_id") == grade_id)
+
+
+class _Schedule:
+    def __init__(self, action_dim=20, num_steps=20):
+        self.num_steps = num_steps
+
+
+class _Result:
+    mean, std, crash_counts = 1000.0, 0.0, {}
+
+    def summary(self):
+        return "1000.0 ± 0.0 over 10 episodes"
+
+
+def _sampling_namespace(evaluate):
+    from types import SimpleNamespace
+
+    from flappy.blanks import requires
+
+    class OldSchedule(_Schedule):
+        pass
+
+    class FlowMatchingSchedule(_Schedule):  # the schedule cell, run again after training
+        pass
+
+    plots = SimpleNamespace(plot_num_steps=lambda study: None)
+    return {"requires": requires, "evaluate": evaluate, "plots": plots, "time": __import__("time"),
+            "policy": SimpleNamespace(schedule=OldSchedule(num_steps=20)), "FlowMatchingSchedule": FlowMatchingSchedule}
+
+
+def test_a_redefined_schedule_takes_effect_in_the_evaluation_without_retraining():
+    seen = []
+    namespace = _sampling_namespace(lambda policy, *a, **k: seen.append(type(policy.schedule).__name__) or _Result())
+    exec(_code_cell("p2_flow_matching.ipynb", "code-08"), namespace)
+    assert seen == ["FlowMatchingSchedule"], "the evaluation used the schedule the policy was trained with"
+
+
+def test_the_num_steps_study_restores_twenty_steps_when_a_run_fails():
+    def evaluate(policy, *args, **kwargs):
+        if policy.schedule.num_steps == 5:
+            raise RuntimeError("a sample that fails for five steps")
+        return _Result()
+
+    namespace = _sampling_namespace(evaluate)
+    with pytest.raises(RuntimeError, match="five steps"):
+        exec(_code_cell("p2_flow_matching.ipynb", "code-15"), namespace)
+    schedule = namespace["policy"].schedule
+    assert type(schedule).__name__ == "FlowMatchingSchedule" and schedule.num_steps == 20

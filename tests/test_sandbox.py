@@ -35,7 +35,8 @@ def scratch(tmp_path):
 def python(code, scratch, **kwargs):
     """Run a Python snippet in the sandbox."""
     kwargs.setdefault("limits", QUICK)
-    return sandbox.run([sys.executable, "-c", textwrap.dedent(code), *kwargs.pop("args", [])], scratch=scratch, **kwargs)
+    argv = [sys.executable, "-c", textwrap.dedent(code), *kwargs.pop("args", [])]
+    return sandbox.run(argv, scratch=scratch, **kwargs)
 
 
 def ok(result):
@@ -60,6 +61,12 @@ def host_processes_with(marker):
 def pythons_with(marker):
     """Those of them that are the sandboxed Python, not the bwrap wrappers around it."""
     return [pid for pid, program in host_processes_with(marker).items() if program == os.path.basename(sys.executable)]
+
+
+def on_the_way(folder, scratch):
+    """The names in ``folder`` that the sandbox may see: the first steps towards what it binds."""
+    bound = [Path(sys.prefix), Path(sys.base_prefix), Path(os.path.realpath(sys.executable)), scratch]
+    return sorted({path.relative_to(folder).parts[0] for path in bound if folder in path.parents})
 
 
 def wait_until_gone(marker, seconds=10.0):
@@ -207,13 +214,11 @@ def test_cannot_see_the_host_filesystem(scratch, tmp_path):
     lines = dict(line.split(" ", 1) for line in out.splitlines())
     for path in hidden:
         assert lines[str(path)] == "False", path
-    venv_in_repo = Path(sys.prefix).parent == REPO
-    assert lines["repo"] == (str([Path(sys.prefix).name]) if venv_in_repo else "[]")
-    assert set(eval(lines["root"])) <= {".pyenv"}  # only a path to the interpreter, when it lives there
-    assert set(eval(lines["top"])) <= {"bin", "dev", "etc", "lib", "lib32", "lib64", "libx32", "proc", "root",
-                                       "sbin", "tmp", "usr", "work", *Path(sys.prefix).parts[1:2],
-                                       *Path(sys.base_prefix).parts[1:2], *scratch.parts[1:2]}
-    assert int(lines["pids"]) <= 6  # its own PID namespace: bwrap's two, this python, no host process
+    assert eval(lines["repo"]) == on_the_way(REPO, scratch)  # at most the venv, when it lives in the checkout
+    assert set(eval(lines["root"])) == set(on_the_way(Path("/root"), scratch))  # e.g. only .pyenv
+    system = {"bin", "sbin", "lib", "lib32", "lib64", "libx32", "usr", "etc", "proc", "dev", "tmp"}
+    assert set(eval(lines["top"])) <= system | set(on_the_way(Path("/"), scratch))
+    assert int(lines["pids"]) <= 6  # its own PID namespace: the wrappers, this python, no host process
     assert set(eval(lines["dev"])) <= {"console", "core", "fd", "full", "mqueue", "null", "ptmx", "pts", "random",
                                        "shm", "stderr", "stdin", "stdout", "tty", "urandom", "zero"}
     assert lines["not"].startswith("readable FileNotFoundError")
@@ -348,8 +353,10 @@ def test_output_at_the_cap_is_kept_whole(scratch):
 
 
 def test_wall_limit_ends_run(scratch):
-    result = python("import time; print('waiting', flush=True); time.sleep(1000)", scratch, limits=Limits(wall_seconds=1))
+    result = python("import time; print('waiting', flush=True); time.sleep(1000)", scratch,
+                    limits=Limits(wall_seconds=1))
     assert result.timed_out and result.returncode == -9 and not result.output_exceeded
+    assert result.stdout == b"waiting\n"
 
 
 def test_wall_limit_kills_children_and_grandchildren(scratch):
@@ -368,8 +375,10 @@ def test_wall_limit_kills_children_and_grandchildren(scratch):
     with sandbox.start([sys.executable, "-c", textwrap.dedent(code), marker, sleep_marker], scratch=scratch,
                        limits=Limits(wall_seconds=4)) as proc:
         assert proc.stdout.readline() == b"started\n"
-        assert list(host_processes_with(sleep_marker).values()).count("sleep") == 1
+        # both are there (a process's command line shows only some time after its exec)
+        assert wait_until(lambda: "sleep" in host_processes_with(sleep_marker).values() or proc.poll() is not None)
         assert wait_until(lambda: len(pythons_with(marker)) == 2 or proc.poll() is not None)
+        assert proc.poll() is None
         assert proc.wait(timeout=60) == -9
     assert proc.timed_out
     assert wait_until_gone(marker) == {} and wait_until_gone(sleep_marker) == {}
@@ -392,3 +401,45 @@ def test_bidirectional_pipe_round_trip(scratch):
         assert proc.wait(timeout=30) == 0
         assert proc.stderr_output() == b"bye\n"
     assert not proc.timed_out
+
+
+def test_sandbox_dies_with_its_parent(tmp_path):
+    """A grader that crashes leaves no sandbox behind, even one started from a thread that is gone.
+
+    It dies with the grader (bwrap's --die-with-parent), or, when the grader died while bwrap
+    was still setting up, at its wall limit (the `timeout` inside)."""
+    marker = f"orphan-{uuid.uuid4().hex}"
+    (tmp_path / "scratch").mkdir()
+    grader = f"""
+        import os, signal, sys, threading
+        from pathlib import Path
+        from autograder import sandbox
+        started = []
+        def launch():
+            started.append(sandbox.start([sys.executable, "-c", "import time; time.sleep(1000)", {marker!r}],
+                                         scratch=Path({str(tmp_path / "scratch")!r}),
+                                         limits=sandbox.Limits(wall_seconds=2)))
+        worker = threading.Thread(target=launch)
+        worker.start()
+        worker.join()
+        print("started", flush=True)
+        os.kill(os.getpid(), signal.SIGKILL)
+    """
+    crashed = subprocess.run([sys.executable, "-c", textwrap.dedent(grader)], cwd=REPO, capture_output=True, timeout=60)
+    assert crashed.returncode == -9 and crashed.stdout == b"started\n", crashed.stderr
+    assert wait_until_gone(marker, seconds=30) == {}
+
+
+def test_unavailable_sandbox_names_the_fix(monkeypatch):
+    real_which = sandbox.shutil.which
+    monkeypatch.setattr(sandbox.shutil, "which",
+                        lambda name, path=None: None if name == "bwrap" else real_which(name, path=path))
+    sandbox._availability_problem.cache_clear()
+    try:
+        fix = "bwrap is not installed: run `apt-get install -y bubblewrap` as root"
+        with pytest.raises(sandbox.SandboxUnavailable, match=fix):
+            sandbox.check_available()
+    finally:
+        monkeypatch.undo()
+        sandbox._availability_problem.cache_clear()
+    sandbox.check_available()
