@@ -16,6 +16,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 from autograder.repo import ASSIGNMENT, NOTEBOOKS, ROOT, tool_env
@@ -79,9 +80,11 @@ def execute_solutions(root: Path = ROOT, timeout: int = 600) -> None:
         notebook = nbformat.read(source / name, as_version=4)
         client = NotebookClient(notebook, timeout=timeout, kernel_name="python3",
                                 resources={"metadata": {"path": str(source)}})
+        start = time.perf_counter()
         client.execute(env=tool_env())  # the hidden-test cells import this kit's grader
+        seconds = time.perf_counter() - start
         _write_json_atomically(target / name, json.loads(nbformat.writes(notebook)))
-        print(f"executed {name} -> {target.relative_to(root) / name}")
+        print(f"executed {name} in {seconds:.0f} s -> {target.relative_to(root) / name}")
 
 
 def _write_json_atomically(path: Path, notebook: dict) -> None:

@@ -70,7 +70,7 @@ def make_policy(args):
         policy, result = recipes.train_flow(defs, args.env, args.seed, progress=progress)
         policy.schedule.num_steps = args.num_steps
     print(f"trained {args.method} on {args.env} in {result.seconds:.0f} s, final loss "
-          f"{sum(result.losses[-50:]) / len(result.losses[-50:]):.4f}")
+          f"{sum(result.losses[-50:]) / len(result.losses[-50:]):.3g}")
     return policy
 
 

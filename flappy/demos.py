@@ -101,27 +101,26 @@ def collect_demos(
 
 
 def _collect(mode: str, n_episodes: int, seed: int, rule: str, progress: bool) -> Demos:
-    from tqdm.auto import tqdm
+    from flappy.progress import progress_bar
 
     expert = Expert(seed=seed, rule=rule)
     states, actions, episode = [], [], []
     envs = [FlappyEnv(mode) for _ in range(n_episodes)]
     obs = [env.reset(seed=s)[0] for env, s in zip(envs, episode_seeds(seed, n_episodes, salt=DEMO_SALT))]
     live = list(range(n_episodes))
-    bar = tqdm(total=MAX_STEPS, desc=f"demos {mode}", unit="step", disable=not progress, leave=False)
-    while live:
-        chunks = expert.plan_batch([envs[i] for i in live])
-        still = []
-        for row, i in enumerate(live):
-            states.append(obs[i])
-            actions.append(chunks[row])
-            episode.append(i)
-            obs[i], _, terminated, truncated, _ = envs[i].advance(float(chunks[row, 0]))
-            if not (terminated or truncated):
-                still.append(i)
-        live = still
-        bar.update(1)
-    bar.close()
+    with progress_bar(MAX_STEPS, f"demos {mode}", enabled=progress) as bar:
+        while live:
+            chunks = expert.plan_batch([envs[i] for i in live])
+            still = []
+            for row, i in enumerate(live):
+                states.append(obs[i])
+                actions.append(chunks[row])
+                episode.append(i)
+                obs[i], _, terminated, truncated, _ = envs[i].advance(float(chunks[row, 0]))
+                if not (terminated or truncated):
+                    still.append(i)
+            live = still
+            bar.update(1)
     order = np.argsort(np.array(episode), kind="stable")
     return Demos(
         states=np.array(states, dtype=np.float32)[order],

@@ -1,7 +1,9 @@
 """Figures for the notebooks: courses, loss curves, chunks at a double pipe, flows, crash causes.
 
 Every function draws into a new matplotlib figure and returns it, so a notebook
-cell shows it once and a script can save it.
+cell shows it once and a script can save it. Titles that state a finding (BC aims at
+the divider, one Euler step lands on the mean) are computed from the data drawn, so
+a figure of other results never claims what it does not show.
 """
 
 from __future__ import annotations
@@ -13,6 +15,9 @@ import torch
 
 from flappy.env import FlappyEnv
 from flappy.layout import DIVIDER_HALF_HEIGHT, DOUBLE_GAP_HEIGHT, DOUBLE_GAP_OFFSET
+from flappy.physics import MAX_STEPS
+
+EXPERT_COLOUR, BC_COLOUR, FLOW_COLOUR = "tab:orange", "black", "tab:purple"
 
 
 def _plt():
@@ -80,15 +85,44 @@ def _shade_double_pipe(ax, length: int):
         centre = sign * DOUBLE_GAP_OFFSET
         ax.axhspan(centre - DOUBLE_GAP_HEIGHT / 2, centre + DOUBLE_GAP_HEIGHT / 2, color="tab:blue", alpha=0.15, label="gaps" if sign > 0 else None)
     ax.set_xlim(0, length - 1)
+    ticks = sorted({0, *range(4, length, 5), length - 1})
+    ax.set_xticks(ticks, [str(i + 1) for i in ticks])  # steps counted from 1
     ax.set_xlabel("step of the chunk")
     ax.set_ylabel("height relative to the divider's middle")
 
 
-def plot_chunks_at_double_pipe(demos, predict=None, label: str = "BC prediction", max_lines: int = 150):
-    """Expert chunks at double-pipe states (two clusters) and, if given, ``predict(states)``'s chunks.
+def _at_divider(relative) -> np.ndarray:
+    """Which heights (relative to a double pipe's midpoint) lie in front of the divider."""
+    return np.abs(np.asarray(relative)) < DIVIDER_HALF_HEIGHT
+
+
+def _final_target_histogram(ax, expert_ends, predicted_ends=None, label="BC prediction", other_colour=BC_COLOUR):
+    """Horizontal histograms of the chunks' last targets, on the same height axis as the chunks."""
+    bins = np.linspace(-0.5, 0.5, 41)
+    ax.axhspan(-DIVIDER_HALF_HEIGHT, DIVIDER_HALF_HEIGHT, color="tab:green", alpha=0.35)
+    for sign in (1, -1):
+        centre = sign * DOUBLE_GAP_OFFSET
+        ax.axhspan(centre - DOUBLE_GAP_HEIGHT / 2, centre + DOUBLE_GAP_HEIGHT / 2, color="tab:blue", alpha=0.15)
+    weights = np.full(len(expert_ends), 1 / max(len(expert_ends), 1))
+    ax.hist(expert_ends, bins=bins, weights=weights, orientation="horizontal", color=EXPERT_COLOUR, alpha=0.8,
+            label="expert")
+    if predicted_ends is not None:
+        weights = np.full(len(predicted_ends), 1 / max(len(predicted_ends), 1))
+        ax.hist(predicted_ends, bins=bins, weights=weights, orientation="horizontal", color=other_colour, alpha=0.75,
+                label=label)
+    ax.set_xlabel("share of the chunks")
+    ax.set_title("where the chunks end (step 20)", fontsize=10)
+    ax.legend(loc="upper right", fontsize=7, framealpha=0.9)
+
+
+def plot_chunks_at_double_pipe(demos, predict=None, label: str = "BC prediction", max_lines: int = 150,
+                               histogram: bool = True):
+    """Expert chunks ``(k, 20)`` at double-pipe states (two bundles) and, if given, ``predict(states)``'s in bold.
 
     Heights are drawn relative to each pipe's midpoint, so every pipe lines up:
-    the divider is the green band around 0, the gaps the blue bands.
+    the divider is the green band around 0, the gaps the blue bands. With ``histogram``
+    a second panel counts where the chunks end (their last target): the expert's two
+    modes, and the prediction's between them.
     """
     plt = _plt()
     index = approaching_double_pipe(demos)
@@ -96,18 +130,37 @@ def plot_chunks_at_double_pipe(demos, predict=None, label: str = "BC prediction"
     index = rng.choice(index, size=min(max_lines, len(index)), replace=False)
     states = demos.states[index]
     mid = (states[:, 1:2] + states[:, 2:3]) / 2
-    fig, ax = plt.subplots(figsize=(6, 3.5))
+    expert = demos.actions[index] - mid
+    if histogram:
+        fig, (ax, hist_ax) = plt.subplots(1, 2, figsize=(9, 3.8), sharey=True,
+                                          gridspec_kw={"width_ratios": [2.2, 1]})
+    else:
+        fig, ax = plt.subplots(figsize=(6, 3.8))
     _shade_double_pipe(ax, demos.actions.shape[1])
-    for row in demos.actions[index] - mid:
-        ax.plot(row, color="tab:orange", alpha=0.25, linewidth=0.8)
-    ax.plot([], [], color="tab:orange", label="expert chunks")
+    predicted = None
     if predict is not None:
-        predicted = _as_numpy(predict(torch.from_numpy(states))) - mid
-        for row in predicted:
-            ax.plot(row, color="black", alpha=0.3, linewidth=0.8)
-        ax.plot([], [], color="black", label=label)
-    ax.set_title("Chunks planned as the bird nears a double pipe")
-    ax.legend(loc="upper left", fontsize=8)
+        with torch.no_grad():
+            predicted = _as_numpy(predict(torch.from_numpy(states))) - mid
+        steps = np.arange(predicted.shape[1])
+        low, median, high = np.percentile(predicted, [10, 50, 90], axis=0)
+        ax.fill_between(steps, low, high, color=BC_COLOUR, alpha=0.2, linewidth=0, zorder=2,
+                        label=f"{label}: 10-90 % of the states")
+    for row in expert:
+        ax.plot(row, color=EXPERT_COLOUR, alpha=0.35, linewidth=0.8, zorder=3)
+    ax.plot([], [], color=EXPERT_COLOUR, label="expert chunks")
+    if predicted is not None:
+        ax.plot(steps, median, color=BC_COLOUR, linewidth=3.2, zorder=4, label=f"{label}: median")
+    ax.set_ylim(-0.5, 0.5)
+    ax.set_title("chunks planned as the bird nears a double pipe", fontsize=10)
+    ax.legend(loc="upper center", fontsize=7, ncol=3, framealpha=0.9, columnspacing=1.0)
+    if histogram:
+        _final_target_histogram(hist_ax, expert[:, -1], None if predicted is None else predicted[:, -1], label)
+    expert_split = f"the expert's {len(expert)} chunks end in the two gaps ({np.mean(expert[:, -1] > 0):.0%} up)"
+    if predicted is not None:
+        fig.suptitle(f"At a double pipe {expert_split};\n{label} ends at the divider in "
+                     f"{np.mean(_at_divider(predicted[:, -1])):.0%} of the same states", fontsize=11)
+    else:
+        fig.suptitle(f"At a double pipe {expert_split}", fontsize=11)
     fig.tight_layout()
     return fig
 
@@ -116,8 +169,13 @@ def _as_numpy(x) -> np.ndarray:
     return x.detach().cpu().numpy() if hasattr(x, "detach") else np.asarray(x)
 
 
-def plot_samples_at_state(policy, state, n: int = 200, bc_policy=None, seed: int = 0):
-    """``n`` chunks sampled by ``policy`` at one double-pipe ``state (4,)``, with BC's one answer."""
+def plot_samples_at_state(policy, state, n: int = 200, bc=None, seed: int = 0, bc_policy=None):
+    """``n`` chunks ``(n, 20)`` sampled by ``policy`` at one double-pipe ``state (4,)``, with ``bc``'s one answer.
+
+    ``bc`` (a BC policy, ``(1, 4) -> (1, 20)``) is drawn as a bold black line; ``bc_policy``
+    is its older name.
+    """
+    bc = bc if bc is not None else bc_policy
     plt = _plt()
     state = torch.as_tensor(np.asarray(state, dtype=np.float32))
     batch = state.expand(n, -1).contiguous()
@@ -125,15 +183,23 @@ def plot_samples_at_state(policy, state, n: int = 200, bc_policy=None, seed: int
         torch.manual_seed(seed)
         samples = _as_numpy(policy(batch))
     mid = float(state[1] + state[2]) / 2
-    fig, ax = plt.subplots(figsize=(6, 3.5))
+    fig, ax = plt.subplots(figsize=(6.5, 3.8))
     _shade_double_pipe(ax, samples.shape[1])
     for row in samples - mid:
-        ax.plot(row, color="tab:purple", alpha=0.15, linewidth=0.8)
-    ax.plot([], [], color="tab:purple", label=f"{n} flow-matching samples")
-    if bc_policy is not None:
-        ax.plot(_as_numpy(bc_policy(state[None]))[0] - mid, color="black", linewidth=2.5, label="BC prediction")
-    up = float(np.mean(samples[:, -1] > mid))
-    ax.set_title(f"One state, many samples: {up:.0%} aim at gap 1, {1 - up:.0%} at gap 2")
+        ax.plot(row, color=FLOW_COLOUR, alpha=0.15, linewidth=0.8)
+    ax.plot([], [], color=FLOW_COLOUR, label=f"{n} flow-matching samples")
+    ends = samples[:, -1] - mid
+    up, down = float(np.mean(ends >= DIVIDER_HALF_HEIGHT)), float(np.mean(ends <= -DIVIDER_HALF_HEIGHT))
+    title = (f"One state, {n} samples: {up:.0%} end at gap 1, {down:.0%} at gap 2, "
+             f"{1 - up - down:.0%} at the divider")
+    if bc is not None:
+        with torch.no_grad():
+            answer = _as_numpy(bc(state[None]))[0] - mid
+        ax.plot(answer, color=BC_COLOUR, linewidth=3.0, zorder=3, label="BC's one answer")
+        where = "the divider" if _at_divider(answer[-1]) else ("gap 1" if answer[-1] > 0 else "gap 2")
+        title += f"\nBC answers this state with one chunk, ending at {where}"
+    ax.set_ylim(-0.45, 0.45)
+    ax.set_title(title, fontsize=10)
     ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
     return fig
@@ -194,39 +260,172 @@ def plot_flow_trajectories(policy, state, n: int = 64, step_of_chunk: int = -1, 
     return fig
 
 
-def plot_crash_causes(results: dict):
-    """Bar chart of how episodes ended, one group per named :class:`~flappy.rollout.EvalResult`."""
+CRASH_CAUSES = ("survived", "divider", "pipe", "floor", "ceiling")
+
+
+def plot_crash_causes(results: dict, by_pipe: bool = False):
+    """Bar chart of how episodes ended, one group per named :class:`~flappy.rollout.EvalResult`.
+
+    ``by_pipe=True`` draws :func:`plot_crash_causes_by_pipe` instead (crashes at single vs
+    double pipes).
+    """
+    if by_pipe:
+        return plot_crash_causes_by_pipe(results)
     plt = _plt()
-    causes = ["survived", "divider", "pipe", "floor", "ceiling"]
-    fig, ax = plt.subplots(figsize=(6, 3))
+    causes = list(CRASH_CAUSES)
+    fig, ax = plt.subplots(figsize=(6.5, 3.2))
     width = 0.8 / max(len(results), 1)
     for i, (name, result) in enumerate(results.items()):
         counts = Counter("survived" if c is None else c for c in result.crashes)
-        ax.bar(np.arange(len(causes)) + i * width, [counts.get(c, 0) for c in causes], width, label=name)
+        bars = ax.bar(np.arange(len(causes)) + i * width, [counts.get(c, 0) for c in causes], width, label=name)
+        ax.bar_label(bars, labels=[str(counts.get(c, 0) or "") for c in causes], fontsize=7, padding=1)
     ax.set_xticks(np.arange(len(causes)) + width * (len(results) - 1) / 2, causes)
     ax.set_ylabel("episodes")
     ax.set_title("How the episodes ended")
     ax.legend(fontsize=8)
+    ax.margins(y=0.12)
     fig.tight_layout()
     return fig
 
 
-def plot_num_steps(rows):
-    """Mean episode length and sampling time against the number of Euler steps.
+def crash_counts_by_pipe(result) -> dict:
+    """Episodes of ``result`` by ending: ``{'survived', 'single', 'double: divider', 'double: other'}`` -> count."""
+    counts = {"survived": 0, "single": 0, "double: divider": 0, "double: other": 0}
+    for crash, kind in zip(result.crashes, result.crash_pipe_kinds or [None] * len(result.crashes)):
+        if crash is None:
+            counts["survived"] += 1
+        elif kind == "double":
+            counts["double: divider" if crash == "divider" else "double: other"] += 1
+        else:
+            counts["single"] += 1
+    return counts
 
-    ``rows``: ``[(num_steps, EvalResult, seconds), ...]``.
+
+def plot_crash_causes_by_pipe(results: dict):
+    """Grouped bars: for each named :class:`~flappy.rollout.EvalResult`, episodes that survived, crashed
+    with a single pipe ahead, and crashed with a double pipe ahead (the divider's share drawn solid)."""
+    plt = _plt()
+    names = list(results)
+    counts = [crash_counts_by_pipe(results[name]) for name in names]
+    fig, ax = plt.subplots(figsize=(max(2.2 * len(names) + 1.5, 7.5), 4.6))
+    x = np.arange(len(names))
+    width = 0.26
+    survived = ax.bar(x - width, [c["survived"] for c in counts], width, color="0.7", label="survived")
+    single = ax.bar(x, [c["single"] for c in counts], width, color="tab:blue", label="crashed at a single pipe")
+    divider = [c["double: divider"] for c in counts]
+    other = [c["double: other"] for c in counts]
+    ax.bar(x + width, divider, width, color="tab:red", label="crashed at a double pipe: divider")
+    double = ax.bar(x + width, other, width, bottom=divider, color="tab:red", alpha=0.4, hatch="//",
+                    label="crashed at a double pipe: gap edge, floor, ...")
+    for bars, values in ((survived, [c["survived"] for c in counts]), (single, [c["single"] for c in counts]),
+                         (double, [d + o for d, o in zip(divider, other)])):
+        ax.bar_label(bars, labels=[str(v) for v in values], fontsize=8, padding=1)
+    ax.set_xticks(x, names, fontsize=9)
+    ax.set_ylabel("episodes")
+    ax.margins(y=0.15)
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2, frameon=False)
+    crashed = [(sum(c.values()) - c["survived"], c, name) for c, name in zip(counts, names)]
+    worst = max(crashed, key=lambda item: item[0])
+    if worst[0]:
+        n, c, name = worst
+        at_double = c["double: divider"] + c["double: other"]
+        ax.set_title(f"Where the episodes ended, by the pipe ahead at the crash\n{name}: {n} crashes, "
+                     f"{at_double} at double pipes ({c['double: divider']} on the divider), "
+                     f"{c['single']} at single pipes", fontsize=10)
+    else:
+        ax.set_title("Where the episodes ended: no crashes", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def plot_bc_data_study(results: dict):
+    """Does more data rescue BC? ``results``: ``{n_demo_episodes: EvalResult}`` of BC trained on that many.
+
+    Left: mean ± std episode length for each data size (the expert flies all 1000 steps).
+    Right: how the episodes ended, as shares: on the divider, another crash, survived.
     """
     plt = _plt()
+    sizes = sorted(results)
+    rows = [results[k] for k in sizes]
+    labels = [f"{k:,}" for k in sizes]
+    x = np.arange(len(sizes))
+    fig, (ax, share_ax) = plt.subplots(1, 2, figsize=(9.5, 3.6), gridspec_kw={"width_ratios": [1.2, 1]})
+    bars = ax.bar(x, [r.mean for r in rows], 0.6, yerr=[r.std for r in rows], capsize=5, color="0.45",
+                  error_kw={"elinewidth": 1.2})
+    for i, r in enumerate(rows):
+        ax.text(i, min(r.mean + r.std, MAX_STEPS * 0.93) + 25, f"{r.mean:.0f} ± {r.std:.0f}", ha="center",
+                va="bottom", fontsize=8)
+    ax.axhline(MAX_STEPS, color=EXPERT_COLOUR, linestyle="--", linewidth=1.2, label=f"expert: {MAX_STEPS} (every episode)")
+    ax.set_xticks(x, labels)
+    ax.set_xlabel("demonstration episodes BC is trained on")
+    ax.set_ylabel("episode length (mean ± std)")
+    ax.set_ylim(0, MAX_STEPS * 1.15)
+    ax.legend(fontsize=8, loc="upper right")
+    ax.set_title("episode length", fontsize=10)
+    divider = np.array([r.crashes.count("divider") / len(r.crashes) for r in rows])
+    survived = np.array([r.crashes.count(None) / len(r.crashes) for r in rows])
+    other = 1 - divider - survived
+    share_ax.bar(x, divider, 0.6, color="tab:green", label="crashed on the divider")
+    share_ax.bar(x, other, 0.6, bottom=divider, color="0.6", label="other crash")
+    share_ax.bar(x, survived, 0.6, bottom=divider + other, color="tab:blue", alpha=0.35, label="survived 1000 steps")
+    for i, (d, r) in enumerate(zip(divider, rows)):
+        share_ax.text(i, d / 2, f"{r.crashes.count('divider')}/{len(r.crashes)}", ha="center", va="center",
+                      fontsize=8, color="white" if d > 0.15 else "black")
+    share_ax.set_xticks(x, labels)
+    share_ax.set_xlabel("demonstration episodes BC is trained on")
+    share_ax.set_ylabel("share of the episodes")
+    share_ax.set_ylim(0, 1)
+    share_ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    share_ax.set_title("how the episodes ended", fontsize=10)
+    best = max(rows, key=lambda r: r.mean)
+    verdict = "No" if best.mean < 0.9 * MAX_STEPS else "Partly"
+    fig.suptitle(f"Does more data rescue BC? {verdict}: its best mean is {best.mean:.0f} of {MAX_STEPS} steps,\n"
+                 f"and trained on {labels[-1]} episodes it ends {divider[-1]:.0%} of its episodes on the divider",
+                 fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def _num_steps_title(rows) -> str:
+    """What the num_steps study shows, in words, from its rows."""
+    first, rest = rows[0], rows[1:]
+    n_eps = len(first[1].crashes)
+    on_divider = first[1].crashes.count("divider")
+    if rest and on_divider >= n_eps / 2 and min(r[1].mean for r in rest) > 1.5 * first[1].mean:
+        steps = f"{first[0]} Euler steps land" if first[0] > 1 else "1 Euler step lands"
+        others = [str(r[0]) for r in rest]
+        span = f"{others[0]}-{others[-1]}" if len(others) > 1 else others[0]
+        return (f"{steps} on the mean: {on_divider} of {n_eps} episodes end on the divider;\n"
+                f"{span} steps choose a gap")
+    return "Episode length and evaluation time against the number of Euler steps"
+
+
+def plot_num_steps(rows, title: str | None = None):
+    """Mean episode length and sampling time against the number of Euler steps.
+
+    ``rows``: ``[(num_steps, EvalResult, seconds), ...]``. Each point is labelled with its
+    divider crashes; the default ``title`` says what the rows show.
+    """
+    plt = _plt()
+    rows = sorted(rows, key=lambda r: r[0])
     steps = [r[0] for r in rows]
-    fig, ax = plt.subplots(figsize=(6, 3))
-    ax.errorbar(steps, [r[1].mean for r in rows], yerr=[r[1].std for r in rows], marker="o", capsize=3)
+    fig, ax = plt.subplots(figsize=(6.5, 3.5))
+    ax.errorbar(steps, [r[1].mean for r in rows], yerr=[r[1].std for r in rows], marker="o", capsize=3,
+                color=FLOW_COLOUR)
+    for i, (n, result, _) in enumerate(rows):
+        last = i == len(rows) - 1 and len(rows) > 1
+        ax.annotate(f"divider: {result.crashes.count('divider')}/{len(result.crashes)}", (n, result.mean),
+                    textcoords="offset points", xytext=(-6 if last else 6, -13), ha="right" if last else "left",
+                    fontsize=7, color=FLOW_COLOUR)
     ax.set_xscale("log")
     ax.set_xticks(steps, [str(s) for s in steps])
     ax.set_xlabel("Euler steps (num_steps)")
-    ax.set_ylabel("mean episode length")
+    ax.set_ylim(0, MAX_STEPS * 1.15)
     twin = ax.twinx()
-    twin.plot(steps, [r[2] for r in rows], color="tab:gray", linestyle="--", marker="s")
-    twin.set_ylabel("evaluation seconds", color="tab:gray")
-    ax.set_title("More Euler steps: better samples, slower policy")
+    twin.plot(steps, [r[2] for r in rows], color="tab:gray", linestyle="--", marker="s", label="evaluation seconds")
+    twin.set_ylim(0, max(r[2] for r in rows) * 1.15 or 1)
+    ax.set_ylabel("mean episode length (± std)", color=FLOW_COLOUR)
+    twin.set_ylabel("evaluation seconds (dashed)", color="tab:gray")
+    ax.set_title(title or _num_steps_title(rows), fontsize=10)
     fig.tight_layout()
     return fig

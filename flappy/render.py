@@ -79,8 +79,20 @@ def _disc(frame: np.ndarray, col: float, row: float, radius: float, colour) -> N
     frame[r0:r1, c0:c1][inside] = colour
 
 
-def animate(frames: Sequence[np.ndarray], fps: int = 30, every: int = 2, title: str | None = None):
-    """A notebook animation (``IPython.display.HTML``) of ``frames``, showing every ``every``-th one."""
+ANIMATION_WIDTH = 600  # pixels: frames are scaled up by a whole factor to about this width
+TITLE_HEIGHT = 36  # pixels above the frames for the title
+
+
+def animate(frames: Sequence[np.ndarray], fps: int = 30, every: int = 2, title: str | None = None,
+            width: int = ANIMATION_WIDTH):
+    """A notebook animation (``IPython.display.HTML``) of ``frames`` ``(H, W, 3)``, showing every ``every``-th one.
+
+    Each frame is scaled up by a whole factor to about ``width`` pixels (crisp pixels, no
+    blur); ``title`` is written in a band above the frames, inside the figure, so it is
+    never clipped (long titles wrap onto two lines).
+    """
+    import textwrap
+
     import matplotlib.pyplot as plt
     from IPython.display import HTML
     from matplotlib import animation
@@ -88,12 +100,18 @@ def animate(frames: Sequence[np.ndarray], fps: int = 30, every: int = 2, title: 
     shown = list(frames)[::every]
     if not shown:
         raise ValueError("animate() got no frames: record a rollout first")
-    fig, ax = plt.subplots(figsize=(WIDTH / 60, HEIGHT / 60), dpi=60)
+    rows, cols = shown[0].shape[:2]
+    scale = max(1, round(width / cols))
+    lines = textwrap.wrap(title, width=max(20, scale * cols // 8)) if title else []
+    band = TITLE_HEIGHT * (len(lines) > 0) + 16 * max(len(lines) - 1, 0)
+    dpi = 100
+    fig = plt.figure(figsize=(scale * cols / dpi, (scale * rows + band) / dpi), dpi=dpi)
+    ax = fig.add_axes((0, 0, 1, scale * rows / (scale * rows + band)))
     ax.set_axis_off()
-    if title:
-        ax.set_title(title, fontsize=9)
-    image = ax.imshow(shown[0], interpolation="nearest")
-    fig.tight_layout(pad=0.2)
+    if lines:
+        fig.text(0.5, 1 - band / 2 / (scale * rows + band), "\n".join(lines), ha="center", va="center",
+                 fontsize=11)
+    image = ax.imshow(shown[0], interpolation="nearest", aspect="auto")
 
     def update(i):
         image.set_data(shown[i])

@@ -149,29 +149,28 @@ def evaluate(
     act = chunk_function(policy)
     envs = [FlappyEnv(mode) for _ in range(n_episodes)]
     obs = np.stack([env.reset(seed=s)[0] for env, s in zip(envs, episode_seeds(seed, n_episodes, salt=EVAL_SALT))])
-    from tqdm.auto import tqdm
+    from flappy.progress import progress_bar
 
-    bar = tqdm(total=MAX_STEPS, desc=f"evaluate {mode}", unit="step", disable=not progress, leave=False)
     live = list(range(n_episodes))
-    with _torch_seeded(seed):
-        while live:
-            chunks = act(obs[live], [envs[i] for i in live])
-            for k in range(execute_steps):
-                still = []
-                for row, i in enumerate(live):
-                    obs[i], _, terminated, truncated, _ = envs[i].advance(float(chunks[row, k]))
-                    if not (terminated or truncated):
-                        still.append(i)
-                if len(still) < len(live):
-                    alive = set(still)
-                    keep = [row for row, i in enumerate(live) if i in alive]
-                    chunks = chunks[keep]
-                    live = still
-                bar.update(1)
-                bar.set_postfix(alive=len(live), refresh=False)
-                if not live:
-                    break
-    bar.close()
+    with progress_bar(MAX_STEPS, f"evaluate {mode}", enabled=progress) as bar:
+        with _torch_seeded(seed):
+            while live:
+                chunks = act(obs[live], [envs[i] for i in live])
+                for k in range(execute_steps):
+                    still = []
+                    for row, i in enumerate(live):
+                        obs[i], _, terminated, truncated, _ = envs[i].advance(float(chunks[row, k]))
+                        if not (terminated or truncated):
+                            still.append(i)
+                    if len(still) < len(live):
+                        alive = set(still)
+                        keep = [row for row, i in enumerate(live) if i in alive]
+                        chunks = chunks[keep]
+                        live = still
+                    bar.update(1)
+                    bar.set_postfix(alive=len(live), refresh=False)
+                    if not live:
+                        break
     return EvalResult(
         mode=mode,
         seed=int(seed),

@@ -76,7 +76,7 @@ def train(policy: torch.nn.Module, loss_fn, states, actions, config: TrainConfig
 
     With EMA on, the policy ends with the averaged weights.
     """
-    from tqdm.auto import tqdm
+    from flappy.progress import progress_bar
 
     config = config or TrainConfig()
     states = torch.as_tensor(states, dtype=torch.float32)
@@ -97,23 +97,24 @@ def train(policy: torch.nn.Module, loss_fn, states, actions, config: TrainConfig
     policy.train()
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(config.seed)
-        bar = tqdm(range(config.steps), desc="train", unit="step", disable=not progress, leave=False)
-        for step in bar:
-            for group in optimizer.param_groups:
-                group["lr"] = config.lr_at(step)
-            index = torch.randint(len(states), (config.batch_size,), generator=batches).to(device)
-            loss = loss_fn(policy, states[index], actions[index])
-            _check_loss(loss)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            if config.grad_clip:
-                torch.nn.utils.clip_grad_norm_(parameters, config.grad_clip)
-            optimizer.step()
-            if ema:
-                ema.update(policy)
-            result.losses.append(float(loss.detach()))
-            if step % 50 == 0:
-                bar.set_postfix(loss=f"{result.losses[-1]:.4f}", refresh=False)
+        with progress_bar(config.steps, "train", enabled=progress) as bar:
+            for step in range(config.steps):
+                for group in optimizer.param_groups:
+                    group["lr"] = config.lr_at(step)
+                index = torch.randint(len(states), (config.batch_size,), generator=batches).to(device)
+                loss = loss_fn(policy, states[index], actions[index])
+                _check_loss(loss)
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                if config.grad_clip:
+                    torch.nn.utils.clip_grad_norm_(parameters, config.grad_clip)
+                optimizer.step()
+                if ema:
+                    ema.update(policy)
+                result.losses.append(float(loss.detach()))
+                bar.update(1)
+                if step % 50 == 0:
+                    bar.set_postfix(loss=f"{result.losses[-1]:.3g}", refresh=False)
     if ema:
         ema.copy_to(policy)
     policy.eval()

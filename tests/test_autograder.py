@@ -127,3 +127,15 @@ def test_catalogue_end_to_end(submission, tmp_path, run_tmp_path, monkeypatch):
     expected = submission.expected()
     assert {g: r.points for g, r in results.items()} == {g: expected[g] for g in slow}, (
         submission.note, {g: r.messages for g, r in results.items()})
+
+
+@pytest.mark.parametrize("name, task, cause", [
+    ("while_tau_below_one", "test_fm_sample", "a `while tau < 1` loop that adds dt can overshoot"),
+    ("clamp_every_step", "test_fm_sample", "sample clamps inside the loop"),
+    ("missing_clamp", "test_fm_sample", "without clamping it"),
+    ("unbroadcast_tau", "test_fm_interpolate", "give it a trailing axis (t.reshape(-1, 1))"),
+])
+def test_messages_name_the_blank_and_the_real_cause(name, task, cause, tmp_path):
+    results = grade_notebook(ALL[name].write(tmp_path), [task])
+    assert any(cause in message for message in results[task].messages), results[task].messages
+    assert not any("constant velocity of 0.3" in m for m in results[task].messages), "blamed the wrong step"
