@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -28,20 +30,23 @@ def test_the_kit_keeps_its_layers():
     assert "0 broken" in done.stdout
 
 
-def test_an_import_of_the_grader_from_the_student_library_breaks_the_contract(tmp_path):
-    kit = _copy_of_the_kit(tmp_path)
-    plots = kit / "flappy" / "plots.py"
-    plots.write_text(plots.read_text() + "\nfrom autograder.thresholds import FM_HARD_MIN_MEAN  # planted\n")
-    done = lint_imports(kit)
-    assert done.returncode == 1, done.stdout[-3000:]
-    assert "the student library imports nothing of the instructor's kit or of nbgrader BROKEN" in done.stdout
-    assert "flappy.plots -> autograder.thresholds" in done.stdout
+PLANTED = {
+    "the grader from the student library": (
+        "plots.py", "from autograder.thresholds import FM_HARD_MIN_MEAN",
+        ("the student library imports nothing of the instructor's kit or of nbgrader BROKEN",
+         "flappy.plots -> autograder.thresholds")),
+    "training from the environment, against the data flow": (
+        "env.py", "from flappy.training import train", ("inside flappy, data flows one way BROKEN",)),
+}
 
 
-def test_an_import_against_the_data_flow_breaks_the_layers(tmp_path):
+@pytest.mark.parametrize("planted", sorted(PLANTED))
+def test_a_planted_import_breaks_its_contract(planted, tmp_path):
+    module, line, broken = PLANTED[planted]
     kit = _copy_of_the_kit(tmp_path)
-    env = kit / "flappy" / "env.py"
-    env.write_text(env.read_text() + "\nfrom flappy.training import train  # planted\n")
+    path = kit / "flappy" / module
+    path.write_text(path.read_text() + f"\n{line}  # planted\n")
     done = lint_imports(kit)
     assert done.returncode == 1, done.stdout[-3000:]
-    assert "inside flappy, data flows one way BROKEN" in done.stdout
+    for text in broken:
+        assert text in done.stdout, done.stdout[-3000:]
