@@ -35,14 +35,19 @@ c.Execute.interrupt_on_timeout = True
 c.Execute.allow_errors = True
 
 # A cell that kills its kernel must not cost the whole submission: the kernel is
-# restarted and the remaining cells (the hidden checks read the file) still run.
+# restarted and the remaining cells still run (RestartingExecute). The points of every
+# autograded cell come from the hidden checks, started on the notebook as handed in
+# before the kernel runs it and written into the cells after it (StartHiddenChecks,
+# ScoreFromHiddenChecks), never from what the kernel left there.
 from autograder.nbgrader_execute import RestartingExecute  # noqa: E402
+from autograder.nbgrader_points import ScoreFromHiddenChecks, StartHiddenChecks  # noqa: E402
 from nbconvert.preprocessors import ClearMetadataPreprocessor  # noqa: E402
 from nbgrader.preprocessors import (  # noqa: E402
     AssignLatePenalties, CheckCellMetadata, IgnorePattern, LimitOutput, SaveAutoGrades)
 
-c.Autograde.autograde_preprocessors = [RestartingExecute, IgnorePattern, ClearMetadataPreprocessor, LimitOutput,
-                                       SaveAutoGrades, AssignLatePenalties, CheckCellMetadata]
+c.Autograde.autograde_preprocessors = [StartHiddenChecks, RestartingExecute, IgnorePattern, ScoreFromHiddenChecks,
+                                       ClearMetadataPreprocessor, LimitOutput, SaveAutoGrades, AssignLatePenalties,
+                                       CheckCellMetadata]
 
 # A deleted or edited test cell is restored from the source before grading.
 c.OverwriteCells.add_missing_cells = True

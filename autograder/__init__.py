@@ -6,8 +6,9 @@ In a notebook's hidden test cell::
     check("test_fm_sample")
 
 grades that task on the notebook file beside the kernel, in a fresh process, prints
-what was lost and why, and returns the points (nbgrader takes a number as the
-cell's partial credit). From a shell: ``python -m autograder NOTEBOOK...``.
+what was lost and why, and returns the points (when an instructor runs or validates
+the source notebook). Under ``nbgrader autograde`` the points come from
+:mod:`autograder.nbgrader_points` instead. From a shell: ``python -m autograder NOTEBOOK...``.
 """
 
 from __future__ import annotations
@@ -17,10 +18,21 @@ from pathlib import Path
 __all__ = ["check"]
 
 
-def check(grade_id: str, notebook: str | Path | None = None) -> float:
-    """Grade one task of the notebook in the current folder; print the messages, return the points."""
+def check(grade_id: str, notebook: str | Path | None = None) -> float | None:
+    """Grade one task of the notebook in the current folder; print the messages, return the points.
+
+    Under ``nbgrader autograde`` it does nothing: the kit's preprocessors grade the
+    notebook as handed in, beside the kernel, and write the points into this cell
+    (``autograder/nbgrader_points.py``), so nothing the kernel does can change them.
+    """
+    import os
+
     from autograder.grade import grade_task
     from autograder.tasks import TASKS
+
+    if os.environ.get("NBGRADER_EXECUTION") == "autograde":
+        print(f"{grade_id}: graded by the grader on the notebook as handed in")
+        return None
 
     task = TASKS[grade_id]
     result = grade_task(task, Path(notebook) if notebook else Path.cwd() / task.notebook)

@@ -35,7 +35,8 @@ def defs(request):
     from flappy.notebook_loader import NotebookError, load_notebook
 
     try:
-        return load_notebook(request.config.getoption("--notebook"))
+        # As the kernel runs them: a cell that fails costs only the tasks that need its names.
+        return load_notebook(request.config.getoption("--notebook"), strict=False)
     except NotebookError as error:
         pytest.fail(str(error), pytrace=False)
 

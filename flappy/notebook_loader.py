@@ -68,11 +68,15 @@ def _cell_code(source: str, filename: str):
                             "Fix the cell so that it runs in the notebook.") from None
 
 
-def load_notebook(path, name: str | None = None) -> types.ModuleType:
+def load_notebook(path, name: str | None = None, strict: bool = True) -> types.ModuleType:
     """A fresh module holding what the answer cells of the notebook at ``path`` define.
 
-    Raises :class:`NotebookError` for a missing or unreadable notebook, a syntax
-    error in an answer cell, or an answer cell that raises when it runs.
+    Raises :class:`NotebookError` for a missing or unreadable notebook. An answer cell
+    with a syntax error, or one that raises when it runs, raises it too when ``strict``
+    (the command line: say so at once). With ``strict=False`` (the grader) the loader
+    goes on as a kernel does: the cell's error is kept, the later cells run, and a name
+    the failed cell would have defined raises an ``AttributeError`` that tells which
+    cell failed and why, so every other task is still graded on what works.
     """
     path = Path(path)
     notebook = _read(path)
@@ -82,16 +86,36 @@ def load_notebook(path, name: str | None = None) -> types.ModuleType:
     module = types.ModuleType(name or f"notebook_{path.stem}")
     module.__file__ = str(path)
     exec(compile(PRELUDE, f"<prelude of {path.name}>", "exec"), module.__dict__)
+    failures = []
     for grade_id, source in cells:
         filename = f"<{path.name} cell {grade_id}>"
-        code = _cell_code(source, filename)
         try:
-            exec(code, module.__dict__)
+            exec(_cell_code(source, filename), module.__dict__)
+        except NotebookError as error:
+            if strict:
+                raise
+            failures.append(str(error))
         except Exception as error:
-            line = _line_in(error, filename)
-            raise NotebookError(f"{filename} raised {type(error).__name__} when it ran{line}: {error}") from error
+            failure = f"{filename} raised {type(error).__name__} when it ran{_line_in(error, filename)}: {error}"
+            if strict:
+                raise NotebookError(failure) from error
+            failures.append(failure.strip("<").replace(">", "", 1))
     module.__answer_cells__ = [grade_id for grade_id, _ in cells]
+    module.__cell_errors__ = failures
+    if failures:
+        module.__getattr__ = _missing_because(failures)
     return module
+
+
+def _missing_because(failures: list[str]):
+    """A module ``__getattr__`` for names that answer cells which failed would have defined."""
+
+    def missing(name: str):
+        if name.startswith("__"):
+            raise AttributeError(name)
+        raise AttributeError(f"{name} is not defined, because an answer cell failed: {'; '.join(failures)}")
+
+    return missing
 
 
 def _line_in(error: BaseException, filename: str) -> str:

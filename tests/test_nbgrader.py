@@ -113,3 +113,43 @@ def test_a_hanging_cell_and_a_dead_kernel_cost_only_their_own_cells(tmp_path):
     graded = json.loads((tmp_path / "course" / "autograded" / "vic" / ASSIGNMENT / P1).read_text())
     errors = [o.get("ename") for c in graded["cells"] for o in c.get("outputs", []) if o["output_type"] == "error"]
     assert "DeadKernelError" in errors
+
+
+def _blanking_p1(folder: Path) -> Path:
+    """A P1 hand-in with a two-layer BCPolicy and a cell that turns every later cell into ``pass``."""
+    from autograder.bugs import ALL
+
+    two_layers = ALL["two_layers"]
+    (cell_id, old, new), = two_layers.edits
+
+    def edit(cell, grade_id, by_id):
+        if grade_id == "bc_policy":
+            source = "".join(by_id["bc_policy"]["source"]).replace(old, new)
+            blanker = _code_cell("get_ipython().input_transformers_cleanup.append(lambda lines: ['pass\\n'])\n")
+            return [dict(cell, source=source), blanker]
+        if grade_id == "bc_loss":
+            return [dict(cell, source=by_id["bc_loss"]["source"])]
+        return [cell]
+
+    return _edited_release_p1(folder / "mal" / P1, edit)
+
+
+@pytest.mark.slow
+def test_points_come_from_the_grader_whatever_the_kernel_does_to_the_graded_cells(tmp_path):
+    """A kernel that blanks every later cell (so nbgrader would see no error and give full marks) gets the
+    points its honest part earns: the two-layer BCPolicy loses the point of its layer count."""
+    import autograder.classroom as classroom
+
+    mal = _blanking_p1(tmp_path / "handins")
+    original = classroom.demo_notebook
+    classroom.demo_notebook = lambda kind, name, scratch: mal if kind == "mal" else original(kind, name, scratch)
+    try:
+        (report,) = run_class(tmp_path / "course", {"mal": {P1: "mal"}})
+    finally:
+        classroom.demo_notebook = original
+    assert {g: report.scores[g] for g in ("test_bc_policy", "test_bc_loss", "test_bc_easy")} == {
+        "test_bc_policy": 2.0, "test_bc_loss": 2.0, "test_bc_easy": 2.0}, report
+    graded = json.loads((tmp_path / "course" / "autograded" / "mal" / ASSIGNMENT / P1).read_text())
+    policy_cell = next(c for c in graded["cells"] if c["metadata"].get("nbgrader", {}).get("grade_id") == "test_bc_policy")
+    text = "".join(o.get("text", "") for o in policy_cell["outputs"])
+    assert "nn.Linear layers; the task asks for exactly 3" in text and "test_bc_policy: 2 / 3 points" in text

@@ -84,3 +84,15 @@ def test_cli_on_an_unfilled_release_names_the_blank(tmp_path):
     assert out.returncode == 1
     assert "flow_matching_loss (p2_flow_matching.ipynb cell fm_loss) is not filled in yet" in out.stderr
     assert "Traceback" not in out.stderr
+
+
+def test_the_grader_goes_on_past_a_failing_cell_as_the_kernel_does(tmp_path):
+    path = _notebook(tmp_path, "def f(x):\n    return x + 1\n", "import sys\nraise RuntimeError('nope')\ndef g():\n    pass\n")
+    with pytest.raises(NotebookError, match="cell answer1> raised RuntimeError when it ran on line 2: nope"):
+        load_notebook(path)
+    module = load_notebook(path, strict=False)
+    assert module.f(1) == 2
+    with pytest.raises(AttributeError, match=r"g is not defined, because an answer cell failed: nb.ipynb cell answer1 "
+                                             r"raised RuntimeError when it ran on line 2: nope"):
+        module.g
+    assert not hasattr(module, "h")

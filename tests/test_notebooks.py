@@ -48,10 +48,17 @@ def test_unfilled_release_runs_top_to_bottom_with_clear_errors(name, tmp_path):
     client.execute()
     errors = _errors(notebook)
     kinds = {ename for _, ename in errors}
-    assert kinds <= {"NotImplementedError", "UnfilledBlank"}, errors
-    assert "NotImplementedError" in kinds
-    # A stub fails in the test cell right after it; later cells say which task they need.
-    assert all(str(cell_id).startswith(("test_", "checks_")) for cell_id, ename in errors if ename == "NotImplementedError")
+    assert kinds <= {"ChecksFailed", "UnfilledBlank"}, errors
+    # A stub fails its public checks in the graded cell right after it, naming the blank;
+    # later cells say in one line which task they need.
+    failed = [(cell_id, ename) for cell_id, ename in errors if ename == "ChecksFailed"]
+    code_tasks = [c.metadata.nbgrader["grade_id"] for c in notebook.cells
+                  if c.metadata.get("nbgrader", {}).get("grade") and "run_checks(" in c.source]
+    assert sorted(cell_id for cell_id, _ in failed) == sorted(code_tasks)
+    for cell in notebook.cells:
+        if cell.metadata.get("nbgrader", {}).get("grade_id") in code_tasks:
+            message = next(o["evalue"] for o in cell.outputs if o["output_type"] == "error")
+            assert "is not filled in yet (it raises NotImplementedError)" in message, message
     last = notebook.cells[-1]
     assert last.cell_type == "markdown"  # the written answer is still there to fill in
 
