@@ -41,13 +41,11 @@ c.Execute.allow_errors = True
 # ScoreFromHiddenChecks), never from what the kernel left there.
 from autograder.nbgrader_execute import RestartingExecute  # noqa: E402
 from autograder.nbgrader_points import ScoreFromHiddenChecks, StartHiddenChecks  # noqa: E402
-from nbconvert.preprocessors import ClearMetadataPreprocessor  # noqa: E402
 from nbgrader.preprocessors import (  # noqa: E402
     AssignLatePenalties, CheckCellMetadata, IgnorePattern, LimitOutput, SaveAutoGrades)
 
 c.Autograde.autograde_preprocessors = [StartHiddenChecks, RestartingExecute, IgnorePattern, ScoreFromHiddenChecks,
-                                       ClearMetadataPreprocessor, LimitOutput, SaveAutoGrades, AssignLatePenalties,
-                                       CheckCellMetadata]
+                                       LimitOutput, SaveAutoGrades, AssignLatePenalties, CheckCellMetadata]
 
 # A deleted or edited test cell is restored from the source before grading.
 c.OverwriteCells.add_missing_cells = True

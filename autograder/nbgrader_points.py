@@ -32,6 +32,7 @@ from pathlib import Path
 import nbformat
 from nbconvert.preprocessors import Preprocessor
 from nbformat import NotebookNode
+from traitlets import Bool
 
 from autograder.repo import tool_env
 from autograder.tasks import TASKS, tasks_of
@@ -46,6 +47,8 @@ def _grade_id(cell) -> str | None:
 
 class StartHiddenChecks(Preprocessor):
     """Start the hidden checks on a private copy of the notebook as handed in."""
+
+    enabled = Bool(True).tag(config=True)  # nbconvert skips a preprocessor that is not enabled
 
     def preprocess(self, nb, resources):
         name = f"{resources['nbgrader']['notebook']}.ipynb"
@@ -64,6 +67,8 @@ class StartHiddenChecks(Preprocessor):
 
 class ScoreFromHiddenChecks(Preprocessor):
     """Wait for the hidden checks and write their messages and points into the autograded cells."""
+
+    enabled = Bool(True).tag(config=True)
 
     def preprocess(self, nb, resources):
         started = resources.pop(_KEY, None)

@@ -139,3 +139,43 @@ def test_messages_name_the_blank_and_the_real_cause(name, task, cause, tmp_path)
     results = grade_notebook(ALL[name].write(tmp_path), [task])
     assert any(cause in message for message in results[task].messages), results[task].messages
     assert not any("constant velocity of 0.3" in m for m in results[task].messages), "blamed the wrong step"
+
+
+class _FinishedChecks:
+    """Stands in for the background ``python -m autograder`` process."""
+
+    def __init__(self, out, returncode=0):
+        self.out, self.returncode = out, returncode
+
+    def communicate(self, timeout=None):
+        return self.out, "a traceback"
+
+
+def _graded_notebook():
+    import nbformat
+
+    cell = nbformat.v4.new_code_cell('check("test_bc_policy")', metadata={"nbgrader": {
+        "grade": True, "solution": False, "grade_id": "test_bc_policy", "points": 3}})
+    # What a kernel that blanked the cell leaves: no error, so stock nbgrader would give full marks.
+    cell.outputs = [nbformat.v4.new_output("stream", name="stdout", text="")]
+    return nbformat.v4.new_notebook(cells=[cell])
+
+
+@pytest.mark.parametrize("out, points, text", [
+    (json.dumps({"notebooks": {"x.ipynb": {"tasks": {"test_bc_policy": {
+        "points": 2.0, "max_points": 3, "messages": ["BCPolicy has 2 nn.Linear layers"]}}}}}), 2.0,
+     "- BCPolicy has 2 nn.Linear layers\ntest_bc_policy: 2 / 3 points\n"),
+    ("not a report", 0.0, "- the grader could not run its checks on this notebook\ntest_bc_policy: 0 / 3 points\n"),
+])
+def test_graded_cells_get_the_points_of_the_grader_not_of_the_kernel(out, points, text, tmp_path):
+    from nbgrader.utils import determine_grade
+
+    from autograder.nbgrader_points import _KEY, ScoreFromHiddenChecks
+
+    nb = _graded_notebook()
+    resources = {_KEY: {"process": _FinishedChecks(out), "folder": str(tmp_path / "gone"), "notebook": "x.ipynb"}}
+    nb, resources = ScoreFromHiddenChecks().preprocess(nb, resources)
+    (cell,) = nb.cells
+    assert cell.outputs[0]["text"] == text
+    assert determine_grade(cell) == (points, 3.0)
+    assert _KEY not in resources
