@@ -151,5 +151,5 @@ def test_points_come_from_the_grader_whatever_the_kernel_does_to_the_graded_cell
         "test_bc_policy": 2.0, "test_bc_loss": 2.0, "test_bc_easy": 2.0}, report
     graded = json.loads((tmp_path / "course" / "autograded" / "mal" / ASSIGNMENT / P1).read_text())
     policy_cell = next(c for c in graded["cells"] if c["metadata"].get("nbgrader", {}).get("grade_id") == "test_bc_policy")
-    text = "".join(o.get("text", "") for o in policy_cell["outputs"])
+    text = "".join("".join(o.get("text", "")) for o in policy_cell["outputs"])  # saved as a list of lines
     assert "nn.Linear layers; the task asks for exactly 3" in text and "test_bc_policy: 2 / 3 points" in text
