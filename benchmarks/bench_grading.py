@@ -49,7 +49,7 @@ def main() -> None:
         "",
         "| one submission, both notebooks | median | runs | target |",
         "|---|---|---|---|",
-        median_row("`nbgrader autograde` (executes the notebooks, then the hidden checks)", nbgrader_times, "{:.0f}",
+        median_row("`nbgrader autograde` (executes the notebooks, the hidden checks beside them)", nbgrader_times, "{:.0f}",
                    " s", "≤ 300 s (aim 180)"),
         median_row("`python -m autograder` (hidden checks only)", standalone_times, "{:.0f}", " s", "—"),
     ])
