@@ -49,8 +49,8 @@ def main() -> None:
         "",
         "| one submission, both notebooks | median | runs | target |",
         "|---|---|---|---|",
-        median_row("`nbgrader autograde` (executes the notebooks, the hidden checks beside them)", nbgrader_times, "{:.0f}",
-                   " s", "≤ 300 s (aim 180)"),
+        median_row("`nbgrader autograde` (executes the notebooks, the hidden checks beside them)", nbgrader_times,
+                   "{:.0f}", " s", "≤ 300 s (aim 180)"),
         median_row("`python -m autograder` (hidden checks only)", standalone_times, "{:.0f}", " s", "—"),
     ])
     write_section("Grading", body)
