@@ -104,12 +104,19 @@ def describe_failure(error: BaseException) -> str:
         return str(error).split("\nassert ")[0].strip() or "a check failed"
     if isinstance(error, NotImplementedError):
         return f"{unfilled_blank(error) or 'a blank'} is not filled in yet (it raises NotImplementedError)"
-    where = ""
+    return f"your code raised {type(error).__name__}: {error}{_where_in_a_cell(error)}"
+
+
+def _where_in_a_cell(error: BaseException) -> str:
+    """`` (line N of <notebook> cell <id>)`` for the deepest frame of ``error`` in a notebook cell, or ``""``.
+
+    Cells loaded by the grader and cells run again by :func:`as_the_grader_sees_it` are
+    compiled under names that say " cell ".
+    """
     for frame in reversed(traceback.extract_tb(error.__traceback__)):
         if " cell " in frame.filename:
-            where = f" (line {frame.lineno} of {frame.filename.strip('<>')})"
-            break
-    return f"your code raised {type(error).__name__}: {error}{where}"
+            return f" (line {frame.lineno} of {frame.filename.strip('<>')})"
+    return ""
 
 
 def _task_module(task: str):
@@ -166,10 +173,5 @@ def _outside_the_answer_cells(error: BaseException, namespace: dict) -> str | No
     name = getattr(error, "name", None)
     if not isinstance(error, NameError) or name not in namespace:
         return None
-    where = ""
-    for frame in reversed(traceback.extract_tb(error.__traceback__)):
-        if frame.filename.startswith("<the answer cell of "):
-            where = f" (line {frame.lineno} of {frame.filename.strip('<>')})"
-            break
-    return (f"`{name}` is defined in your kernel but outside the answer cells{where}: the grader runs only the "
-            f"cells marked YOUR CODE HERE, so define `{name}` inside one of them")
+    return (f"`{name}` is defined in your kernel but outside the answer cells{_where_in_a_cell(error)}: the grader "
+            f"runs only the cells marked YOUR CODE HERE, so define `{name}` inside one of them")
