@@ -91,10 +91,24 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Sequence
 
-__all__ = ["Limits", "Result", "SandboxProcess", "SandboxUnavailable", "check_available", "run", "start"]
+__all__ = ["Limits", "Result", "SandboxProcess", "SandboxUnavailable", "check_available", "run", "start",
+           "UNSANDBOXED", "unsandboxed", "UNSANDBOXED_NOTE"]
 
 UID = GID = 65534  # "nobody" on Debian; the sandboxed code's user and group
 BACKSTOP_SECONDS = 2  # after the wall limit, the sandbox kills itself if its parent did not
+
+
+# The instructor's explicit choice to grade without the sandbox (a machine without
+# bubblewrap): student code then runs as the grading user. Every report, feedback and
+# graded cell it affects says so (UNSANDBOXED_NOTE).
+UNSANDBOXED = "AUTOGRADER_UNSANDBOXED"
+UNSANDBOXED_NOTE = ("graded WITHOUT the sandbox (the instructor set AUTOGRADER_UNSANDBOXED=1): the student's code ran "
+                    "as the grading user, so these points are only as safe as that account")
+
+
+def unsandboxed() -> bool:
+    """True when the instructor asked to grade without the sandbox (``AUTOGRADER_UNSANDBOXED=1``)."""
+    return os.environ.get(UNSANDBOXED) == "1"
 
 
 class SandboxUnavailable(RuntimeError):
