@@ -1,8 +1,13 @@
-"""pytest plugin of the grader: loads the notebook once, scores checks by points, writes a report.
+"""pytest plugin of the grader: the harness's session, scoring checks by points into a report.
 
-Used only inside the grader's own process (``python -m pytest -p autograder.plugin``).
-Every check is a test marked ``@pytest.mark.points(n)``; a failed check contributes
-its assertion message, written for the student, never the check's source.
+Used only inside the grader's own process (``python -m pytest -p autograder.plugin``),
+which never runs a line of the student's: the ``worker`` fixture starts
+:mod:`autograder.worker` in the sandbox and hands it the notebook, and ``defs`` are
+proxies of its definitions (:mod:`autograder.harness`). Every check is a function
+marked ``@pytest.mark.points(n)`` (or given ``points`` by
+:func:`flappy.public_checks.points`); a failed check contributes its message, written
+for the student, never the check's source. The scores are kept by one
+:class:`Scores` object of the session and written to ``--report`` at its end.
 """
 
 from __future__ import annotations
@@ -12,12 +17,12 @@ from pathlib import Path
 
 import pytest
 
-_results: list[dict] = []
-
 
 def pytest_addoption(parser):
     parser.addoption("--notebook", help="the notebook whose graded definitions are checked")
     parser.addoption("--report", help="where to write the JSON report")
+    parser.addoption("--worker-seconds", type=float, default=100.0,
+                     help="wall-clock limit of the sandboxed worker that runs the student's code")
 
 
 def pytest_configure(config):
@@ -27,25 +32,37 @@ def pytest_configure(config):
     from autograder.thresholds import GRADER_THREADS
 
     torch.set_num_threads(GRADER_THREADS)  # the same numbers on every machine (see thresholds.py)
+    config.pluginmanager.register(Scores(config.getoption("--report")), "autograder-scores")
 
 
 @pytest.fixture(scope="session")
-def defs(request):
-    """The notebook's graded definitions, loaded outside the student's kernel."""
-    from flappy.notebook_loader import NotebookError, load_notebook
+def worker(request):
+    """The sandboxed worker holding the notebook's answer cells, loaded as the kernel runs them."""
+    from autograder.harness import SandboxedWorker
+    from autograder.protocol import ProtocolError
+    from autograder.thresholds import GRADER_THREADS
 
     try:
-        # As the kernel runs them: a cell that fails costs only the tasks that need its names.
-        return load_notebook(request.config.getoption("--notebook"), strict=False)
-    except NotebookError as error:
+        started = SandboxedWorker(Path(request.config.getoption("--notebook")),
+                                  request.config.getoption("--worker-seconds"), GRADER_THREADS)
+    except ProtocolError as error:
         pytest.fail(str(error), pytrace=False)
+    yield started
+    started.close()
+
+
+@pytest.fixture(scope="session")
+def defs(worker):
+    """The notebook's graded definitions, as proxies: every use is a request to the worker."""
+    return worker.defs
 
 
 def student_message(excinfo) -> str:
     """What a student should read about a failed check (the public checks' wording, for every check)."""
+    from autograder.protocol import ProtocolError
     from flappy.public_checks import describe_failure
 
-    if isinstance(excinfo.value, pytest.fail.Exception):
+    if isinstance(excinfo.value, (pytest.fail.Exception, ProtocolError)):
         return str(excinfo.value)
     return describe_failure(excinfo.value)
 
@@ -58,20 +75,25 @@ def check_points(item) -> float:
     return float(getattr(getattr(item, "function", None), "points", 0.0))
 
 
-@pytest.hookimpl(hookwrapper=True)
-def pytest_runtest_makereport(item, call):
-    outcome = yield
-    report = outcome.get_result()
-    if report.when == "call" or (report.when == "setup" and report.failed):
-        points = check_points(item)
-        entry = {"check": item.name, "max_points": points, "passed": report.passed,
-                 "points": points if report.passed else 0.0, "message": None}
-        if report.failed and call.excinfo is not None:
-            entry["message"] = student_message(call.excinfo)
-        _results.append(entry)
+class Scores:
+    """The session's check results, in order; written as JSON to ``path`` when the session ends."""
 
+    def __init__(self, path: str | None):
+        self.path = path
+        self.results: list[dict] = []
 
-def pytest_sessionfinish(session, exitstatus):
-    path = session.config.getoption("--report")
-    if path:
-        Path(path).write_text(json.dumps(_results))
+    @pytest.hookimpl(hookwrapper=True)
+    def pytest_runtest_makereport(self, item, call):
+        outcome = yield
+        report = outcome.get_result()
+        if report.when == "call" or (report.when == "setup" and report.failed):
+            points = check_points(item)
+            entry = {"check": item.name, "max_points": points, "passed": report.passed,
+                     "points": points if report.passed else 0.0, "message": None}
+            if report.failed and call.excinfo is not None:
+                entry["message"] = student_message(call.excinfo)
+            self.results.append(entry)
+
+    def pytest_sessionfinish(self, session, exitstatus):
+        if self.path:
+            Path(self.path).write_text(json.dumps(self.results))

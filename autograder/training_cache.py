@@ -40,21 +40,22 @@ def _behaviour_key(defs, config, seed: int) -> str:
     return digest.hexdigest()[:20]
 
 
-def trained_flow_policy(defs, config, seed: int):
-    """``(policy, TrainResult)`` for the student's definitions; see the module docstring."""
-    from flappy import recipes
+def trained_flow_policy(worker, config, seed: int):
+    """``(actor, TrainResult)`` for the student's definitions in ``worker``; see the module docstring.
+
+    The training runs in the sandboxed worker; the cache lives here, holding weights
+    (tensors) that the harness received as data and hands back as data.
+    """
+    from autograder.harness import trained_policy
     from flappy.training import TrainResult
 
     folder = os.environ.get("AUTOGRADER_TRAIN_CACHE")
-    path = Path(folder) / f"fm-{_behaviour_key(defs, config, seed)}.pt" if folder else None
+    path = Path(folder) / f"fm-{_behaviour_key(worker.defs, config, seed)}.pt" if folder else None
     if path is not None and path.exists():
-        policy = recipes.make_flow_policy(defs, seed)
         saved = torch.load(path, weights_only=True)
-        policy.model.load_state_dict(saved["model"])
-        policy.eval()
-        return policy, TrainResult(losses=saved["losses"], seconds=0.0)
-    policy, run = recipes.train_flow(defs, "hard", seed, config=config, progress=False)
+        return worker.flow_policy(seed, saved["model"]), TrainResult(losses=saved["losses"], seconds=0.0)
+    actor, run, weights = trained_policy(worker, "flow", "hard", seed, config, keep_weights=path is not None)
     if path is not None:
         with atomic_open(path, "wb") as handle:
-            torch.save({"model": policy.model.state_dict(), "losses": run.losses}, handle)
-    return policy, run
+            torch.save({"model": weights, "losses": run.losses}, handle)
+    return actor, run

@@ -41,6 +41,17 @@ class Bundle(nn.Module):
         self.schedule = schedule
 
 
+def linear_layer_sizes(module) -> list[tuple[int, int]]:
+    """``(in_features, out_features)`` of each ``nn.Linear`` in ``module``, in order.
+
+    A module that lives in another process (the grader's stand-in for a student's
+    object) is not an ``nn.Module`` here; it answers for itself.
+    """
+    if not isinstance(module, nn.Module) and callable(getattr(type(module), "linear_layer_sizes", None)):
+        return type(module).linear_layer_sizes(module)
+    return [(m.in_features, m.out_features) for m in module.modules() if isinstance(m, nn.Linear)]
+
+
 def shape(x) -> str:
     """``x``'s shape as a tuple's text, or its type's name when it has no shape (for messages)."""
     return str(tuple(x.shape)) if hasattr(x, "shape") else type(x).__name__

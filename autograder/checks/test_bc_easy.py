@@ -6,10 +6,12 @@ from autograder.thresholds import BC_EASY_MIN_MEAN, EVAL_SEED, TRAIN_SEED
 
 
 @pytest.mark.points(2)
-def check_bc_flies_the_easy_course(defs):
+def check_bc_flies_the_easy_course(worker):
+    from autograder.harness import trained_policy
     from flappy import evaluate, recipes
 
-    policy, run = recipes.train_bc(defs, "easy", TRAIN_SEED, progress=False)
+    # Trained in the sandboxed worker; the episodes run here, one chunk asked of it per query.
+    policy, run, _ = trained_policy(worker, "bc", "easy", TRAIN_SEED, recipes.BC_TRAIN)
     result = evaluate(policy, "easy", n_episodes=50, seed=EVAL_SEED, progress=False)
     assert result.mean >= BC_EASY_MIN_MEAN, (
         f"BC trained with your BCPolicy and bc_loss flew {result.summary()} on the easy course; it should reach "

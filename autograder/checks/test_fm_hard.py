@@ -6,11 +6,11 @@ from autograder.thresholds import EVAL_SEED, FM_HARD_MIN_MEAN, FM_HARD_TRAIN, TR
 
 
 @pytest.mark.points(4)
-def check_flow_matching_flies_the_hard_course(defs):
+def check_flow_matching_flies_the_hard_course(worker):
     from autograder.training_cache import trained_flow_policy
     from flappy import evaluate
 
-    policy, run = trained_flow_policy(defs, FM_HARD_TRAIN, TRAIN_SEED)
+    policy, run = trained_flow_policy(worker, FM_HARD_TRAIN, TRAIN_SEED)
     result = evaluate(policy, "hard", n_episodes=50, seed=EVAL_SEED, progress=False)
     assert result.mean >= FM_HARD_MIN_MEAN, (
         f"flow matching trained with your interpolate and flow_matching_loss, sampled with your sample, flew "

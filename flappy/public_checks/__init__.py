@@ -100,6 +100,9 @@ def describe_failure(error: BaseException) -> str:
     """What a student should read about a check that raised ``error``."""
     from flappy.notebook_loader import unfilled_blank
 
+    described = getattr(error, "student_description", None)
+    if described:  # raised where the student's code ran, and described there, traceback and all
+        return described
     if isinstance(error, AssertionError):
         return str(error).split("\nassert ")[0].strip() or "a check failed"
     if isinstance(error, NotImplementedError):

@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import torch
-from torch import nn
 
-from flappy.probes import shape
+from flappy.probes import linear_layer_sizes, shape
 from flappy.public_checks import points
 
 
@@ -30,10 +29,8 @@ def check_outputs_are_target_heights(defs):
 
 @points(1)
 def check_three_linear_layers(defs):
-    policy = defs.BCPolicy()
-    linears = [m for m in policy.modules() if isinstance(m, nn.Linear)]
-    assert len(linears) == 3, f"BCPolicy has {len(linears)} nn.Linear layers; the task asks for exactly 3"
-    sizes = [(m.in_features, m.out_features) for m in linears]
+    sizes = linear_layer_sizes(defs.BCPolicy())
+    assert len(sizes) == 3, f"BCPolicy has {len(sizes)} nn.Linear layers; the task asks for exactly 3"
     assert sizes[0][0] == 4 and sizes[-1][1] == 20 and sizes[0][1] == sizes[1][0] and sizes[1][1] == sizes[2][0], (
         f"the layers map {sizes}; expected 4 -> hidden -> hidden -> 20")
     assert sizes[0][1] == 256, f"with the default hidden_dim the hidden width should be 256, got {sizes[0][1]}"

@@ -1,0 +1,189 @@
+"""The trusted side of grading: the student's definitions as proxies of a sandboxed worker.
+
+One job: start :mod:`autograder.worker` in the sandbox, hand it the notebook as text,
+and give the checks ``defs``, a stand-in whose attributes and calls are requests over
+the pipe (:mod:`autograder.protocol`). The checks, their probe networks and known
+schedules, the environment, the episode counting and the scores all stay in this
+process; the worker only ever runs the student's code on values sent to it, and what
+it sends back is data (JSON and numeric arrays) or the number of an object of its own.
+
+What the worker may do with an object the harness hands it (a probe network, a
+schedule, a stand-in policy) is narrow: read its public data attributes (as copies),
+reach the modules and schedules it holds, and call it or its ``forward``,
+``interpolate`` and ``sample``. So a probe records the calls the student's code made,
+a stand-in's gradient is the one backpropagation brought, and nothing of the harness
+can be changed from over there: no ``register_forward_hook``, no ``load_state_dict``,
+no ``__globals__``.
+"""
+
+from __future__ import annotations
+
+import inspect
+import os
+import subprocess
+import sys
+import tempfile
+import shutil
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from autograder import sandbox
+from autograder.protocol import Endpoint, ProtocolError, Proxy
+from autograder.repo import ROOT, tool_env
+
+WORKER = Path(__file__).resolve().parent / "worker.py"
+PROTOCOL = Path(__file__).resolve().parent / "protocol.py"
+FLAPPY = ROOT / "flappy"
+CALLABLE_METHODS = frozenset({"forward", "interpolate", "sample"})
+WORKER_MEMORY = 6 * 1024**3  # address space: torch maps about 0.7 GB before any work, training a few more
+WORKER_PROCESSES = 64  # threads count too: torch's pools, numpy's
+
+
+def _is_data(value) -> bool:
+    if value is None or isinstance(value, (bool, int, float, str, torch.Tensor, np.ndarray, np.generic)):
+        return True
+    if isinstance(value, (list, tuple)):
+        return all(_is_data(v) for v in value)
+    if isinstance(value, dict):
+        return all(isinstance(k, str) and _is_data(v) for k, v in value.items())
+    return False
+
+
+class SandboxedWorker:
+    """A worker process for one notebook; ``defs`` are its definitions. Close it (or use ``with``)."""
+
+    def __init__(self, notebook: Path, seconds: float, threads: int = 1):
+        self.seconds = seconds
+        self._scratch = Path(tempfile.mkdtemp(prefix="worker-"))
+        argv = [sys.executable, "-I", str(WORKER), "--threads", str(threads)]
+        env = {"OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads), "PYTHONWARNINGS": "ignore",
+               "MPLBACKEND": "Agg"}
+        self.sandboxed = not sandbox.unsandboxed()
+        if self.sandboxed:
+            limits = sandbox.Limits(memory_bytes=WORKER_MEMORY, cpu_seconds=int(seconds) + 5,
+                                    processes=WORKER_PROCESSES, file_bytes=64 * 1024**2, output_bytes=64 * 1024,
+                                    wall_seconds=seconds)
+            self.process = sandbox.start(argv, scratch=self._scratch, read_only=[FLAPPY, WORKER, PROTOCOL],
+                                         limits=limits, env=env)
+        else:  # the instructor's explicit choice; every result says so (sandbox.UNSANDBOXED_NOTE)
+            self.process = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                            stderr=subprocess.DEVNULL, cwd=self._scratch, env=tool_env(**env),
+                                            start_new_session=True)
+        self.endpoint = Endpoint(self.process.stdout, self.process.stdin, self._serve, explain=self._why_it_ended)
+        text = Path(notebook).read_text(encoding="utf-8")
+        self.defs, _ = self.endpoint.request("load", {"name": Path(notebook).name, "text": text})
+
+    def _why_it_ended(self, message: str) -> str:
+        """What to tell the student when the pipe broke: the worker's limit, its death, or the protocol."""
+        try:
+            self.process.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            return f"the grader stopped talking to your code: it broke the grader's protocol ({message})"
+        if getattr(self.process, "timed_out", False):
+            return (f"your code did not finish within the grader's {self.seconds:g} s for this task: "
+                    "does a loop of yours never end?")
+        if getattr(self.process, "output_exceeded", False):
+            return "your code printed more than the grader keeps"
+        status = self.process.returncode
+        return (f"the process running your code ended early (exit status {status}: os._exit, exit(), "
+                "a crash, or more memory than the grader allows)")
+
+    def _serve(self, op: str, body: dict, codec):
+        """The worker's requests about the harness's objects: a narrow set, see the module docstring."""
+        target = body.get("obj")
+        if isinstance(target, Proxy):
+            raise TypeError("not an object of the grader's")
+        if op == "getattr":
+            name = body.get("name")
+            if not isinstance(name, str) or not name.isidentifier() or name.startswith("_"):
+                raise AttributeError(f"the grader's {type(target).__name__} has no attribute {name!r} for your code")
+            value = getattr(target, name)
+            if _is_data(value) or isinstance(value, (nn.Module, Proxy)) or _handed_out(value):
+                return value
+            if inspect.ismethod(value) and value.__self__ is target and name in CALLABLE_METHODS:
+                return value
+            raise AttributeError(f"your code may not use .{name} of the grader's {type(target).__name__}: "
+                                 "it may call it, read its data, and reach its model and schedule")
+        if op == "call":
+            callable_here = isinstance(target, nn.Module) or (
+                inspect.ismethod(target) and target.__name__ in CALLABLE_METHODS)
+            if not callable_here:
+                raise TypeError(f"the grader's {type(target).__name__} cannot be called")
+            args, kwargs = body.get("args", []), body.get("kwargs", {})
+            if not isinstance(args, list) or not isinstance(kwargs, dict):
+                raise ProtocolError("a call's arguments came in the wrong form")
+            return self.endpoint.run_recorded(body, codec, lambda: target(*args, **kwargs))
+        raise ProtocolError(f"the worker asked for {str(op)[:40]!r}, which the grader does not serve")
+
+    def train(self, recipe: str, mode: str, seed: int, config, demos, weights: bool = False) -> dict:
+        """Train in the worker with the student's blanks on ``demos``: ``{"actor", "losses", "weights"}``."""
+        value, _ = self.endpoint.request("train", {
+            "recipe": recipe, "mode": mode, "seed": seed, "config": asdict(config), "weights": weights,
+            "states": demos.states, "actions": demos.actions, "episode": demos.episode, "demo_seed": demos.seed})
+        if not isinstance(value, dict) or not isinstance(value.get("actor"), Proxy):
+            raise ProtocolError("the trained policy came back in the wrong form")
+        losses = value.get("losses")
+        if not isinstance(losses, list) or not all(isinstance(x, float) for x in losses):
+            raise ProtocolError("the training losses came back in the wrong form")
+        return value
+
+    def flow_policy(self, seed: int, weights: dict) -> Proxy:
+        """A flow-matching policy in the worker from saved ``weights``, with the student's schedule."""
+        value, _ = self.endpoint.request("flow_policy", {"seed": seed, "weights": weights})
+        if not isinstance(value, Proxy):
+            raise ProtocolError("the policy came back in the wrong form")
+        return value
+
+    def close(self) -> None:
+        try:
+            self.process.stdin.close()
+        except OSError:
+            pass
+        try:
+            self.process.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            pass
+        if self.process.poll() is None:
+            if self.sandboxed:
+                self.process.kill()
+            else:
+                os.killpg(self.process.pid, 9)
+            self.process.wait()
+        shutil.rmtree(self._scratch, ignore_errors=True)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def _handed_out(value) -> bool:
+    """Objects of the kit's probes and checks (a known schedule, say) that a stand-in may hold."""
+    module = type(value).__module__ or ""
+    return module.startswith(("flappy.probes", "flappy.public_checks", "autograder.checks"))
+
+
+def trained_policy(worker: SandboxedWorker, recipe: str, mode: str, seed: int, config, keep_weights: bool = False):
+    """Train ``recipe`` ("bc" or "flow") in the worker on the expert's demonstrations, collected here.
+
+    Returns ``(actor, TrainResult, weights)``: ``actor(states (B, 4)) -> (B, 20)`` is a
+    proxy for :func:`flappy.rollout.evaluate`, which runs the episodes here and asks
+    the worker for one chunk per query; ``weights`` (the velocity net's, for
+    ``keep_weights``) are tensors, data like the rest.
+    """
+    from flappy import recipes
+    from flappy.demos import collect_demos
+    from flappy.training import TrainResult
+
+    demos = collect_demos(mode, recipes.DEMO_EPISODES, recipes.DEMO_SEED, progress=False)
+    value = worker.train(recipe, mode, seed, config, demos, weights=keep_weights)
+    weights = value.get("weights")
+    if keep_weights and not (isinstance(weights, dict) and all(isinstance(w, torch.Tensor) for w in weights.values())):
+        raise ProtocolError("the trained weights came back in the wrong form")
+    return value["actor"], TrainResult(losses=value["losses"]), weights
