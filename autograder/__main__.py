@@ -7,7 +7,8 @@ import json
 import sys
 from pathlib import Path
 
-from autograder.grade import grade_notebook
+from autograder.grade import grade_notebook, require_sandbox
+from autograder.sandbox import SandboxUnavailable, unsandboxed
 
 
 def main(argv=None) -> int:
@@ -16,6 +17,11 @@ def main(argv=None) -> int:
     parser.add_argument("--json", action="store_true", help="end with one line of JSON")
     parser.add_argument("--task", action="append", help="grade only this task (repeatable)")
     args = parser.parse_args(argv)
+    try:
+        require_sandbox()
+    except SandboxUnavailable as problem:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
     report, status = {}, 0
     for path in args.notebooks:
         try:
@@ -34,7 +40,7 @@ def main(argv=None) -> int:
         report[str(path)] = {"tasks": {g: r.as_dict() for g, r in results.items()}, "total": total,
                              "max_total": max_total}
     if args.json:
-        print(json.dumps({"notebooks": report}))
+        print(json.dumps({"notebooks": report, "sandboxed": not unsandboxed()}))
     return status
 
 

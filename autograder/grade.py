@@ -1,8 +1,13 @@
-"""Grade a notebook task by task, each task in its own fresh Python process.
+"""Grade a notebook task by task, each task in a harness process of its own.
 
 Nothing the student's kernel did (monkeypatching, deleted cells, blanked files) can
-reach these processes: each loads the notebook's graded definitions from the file
-with :func:`flappy.notebook_loader.load_notebook` and runs the task's checks.
+reach these processes, and no student code runs in them: each harness (pytest with
+:mod:`autograder.plugin`) starts a sandboxed worker that loads the notebook's answer
+cells from the file's text (:mod:`autograder.harness`), runs the task's checks
+against it, and writes the report that this module reads.
+
+Grading refuses to start where the sandbox cannot run, unless the instructor set
+``AUTOGRADER_UNSANDBOXED=1``; then every task's messages say so.
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from autograder import sandbox
 from autograder.repo import tool_env
 from autograder.tasks import CHECKS_DIR, TASKS, Task, tasks_of
 from autograder.thresholds import GRADER_THREADS
@@ -37,8 +43,12 @@ def _grader_env() -> dict:
     return tool_env(PYTHONWARNINGS="ignore", OMP_NUM_THREADS=threads, MKL_NUM_THREADS=threads)
 
 
+WORKER_MARGIN = 15  # seconds the harness keeps, after its worker's limit, to write the report
+
+
 def grade_task(task: Task, notebook: Path) -> TaskResult:
     """Run the checks of ``task`` on ``notebook`` in a fresh process; never raises for bad student code."""
+    require_sandbox()
     notebook = Path(notebook).resolve()
     with tempfile.TemporaryDirectory(prefix="grade-") as tmp:
         report = Path(tmp) / "report.json"
@@ -46,6 +56,7 @@ def grade_task(task: Task, notebook: Path) -> TaskResult:
             sys.executable, "-m", "pytest", str(task.checks), "-q", "--assert=plain", "--no-header",
             "-p", "no:cacheprovider", "-p", "autograder.plugin", "--rootdir", str(CHECKS_DIR),
             "-c", str(CHECKS_DIR / "pytest.ini"), f"--notebook={notebook}", f"--report={report}",
+            f"--worker-seconds={task.timeout - WORKER_MARGIN}",
         ]
         try:
             done = subprocess.run(command, cwd=tmp, env=_grader_env(), capture_output=True, text=True,
@@ -63,7 +74,21 @@ def grade_task(task: Task, notebook: Path) -> TaskResult:
     messages = list(dict.fromkeys(c["message"] for c in checks if c["message"]))
     if not checks:
         messages.append("no check could run")
+    if sandbox.unsandboxed():
+        messages.append(sandbox.UNSANDBOXED_NOTE)
     return TaskResult(task.grade_id, min(points, task.points), task.points, messages)
+
+
+def require_sandbox() -> None:
+    """Raise :class:`sandbox.SandboxUnavailable` (one line: the fix) unless grading may start."""
+    if sandbox.unsandboxed():
+        return
+    try:
+        sandbox.check_available()
+    except sandbox.SandboxUnavailable as problem:
+        raise sandbox.SandboxUnavailable(
+            f"grading needs the sandbox: {problem} (or set {sandbox.UNSANDBOXED}=1 to grade without it, "
+            "which every grade will then say)") from None
 
 
 def grade_notebook(notebook: Path, only: list[str] | None = None) -> dict[str, TaskResult]:

@@ -41,6 +41,7 @@ FLAPPY = ROOT / "flappy"
 CALLABLE_METHODS = frozenset({"forward", "interpolate", "sample"})
 WORKER_MEMORY = 6 * 1024**3  # address space: torch maps about 0.7 GB before any work, training a few more
 WORKER_PROCESSES = 64  # threads count too: torch's pools, numpy's
+SCRATCH_BYTES = 256 * 1024**2  # its scratch folder is this much memory, not the grading machine's disk
 
 
 def _is_data(value) -> bool:
@@ -64,7 +65,7 @@ class SandboxedWorker:
                "MPLBACKEND": "Agg"}
         self.sandboxed = not sandbox.unsandboxed()
         if self.sandboxed:
-            limits = sandbox.Limits(memory_bytes=WORKER_MEMORY, cpu_seconds=int(seconds) + 5,
+            limits = sandbox.Limits(memory_bytes=WORKER_MEMORY, cpu_seconds=int(seconds) + 5, scratch_bytes=SCRATCH_BYTES,
                                     processes=WORKER_PROCESSES, file_bytes=64 * 1024**2, output_bytes=64 * 1024,
                                     wall_seconds=seconds)
             self.process = sandbox.start(argv, scratch=self._scratch, read_only=[FLAPPY, WORKER, PROTOCOL],

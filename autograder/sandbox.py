@@ -127,6 +127,9 @@ class Limits:
         byte and the sandbox is killed. :func:`start` applies it to stderr only, as the
         caller reads stdout itself.
     wall_seconds: real time from start to kill.
+    scratch_bytes: when set, the scratch folder is a fresh in-memory filesystem of this
+        size instead of the caller's folder (which then stays empty and untouched): a
+        disk filler fills only that, and nothing the code writes outlives it.
     """
 
     memory_bytes: int = 2 * 1024**3
@@ -135,6 +138,7 @@ class Limits:
     file_bytes: int = 64 * 1024**2
     output_bytes: int = 1024**2
     wall_seconds: float = 120.0
+    scratch_bytes: int | None = None
 
     def __post_init__(self):
         for name in ("memory_bytes", "cpu_seconds", "processes", "file_bytes", "output_bytes"):
@@ -145,6 +149,9 @@ class Limits:
                 raise ValueError(f"Limits.{name} must be at least 1, got {value}")
         if self.memory_bytes < 32 * 1024**2:
             raise ValueError(f"Limits.memory_bytes={self.memory_bytes} is below 32 MiB: not even Python starts")
+        if self.scratch_bytes is not None and (isinstance(self.scratch_bytes, bool)
+                                               or not isinstance(self.scratch_bytes, int) or self.scratch_bytes < 1):
+            raise ValueError(f"Limits.scratch_bytes must be None or a positive int, got {self.scratch_bytes!r}")
         wall = self.wall_seconds
         if isinstance(wall, bool) or not isinstance(wall, (int, float)) or not math.isfinite(wall) or wall <= 0:
             raise ValueError(f"Limits.wall_seconds must be a positive number of seconds, got {wall!r}")
@@ -226,7 +233,7 @@ def _command(argv, scratch: Path, read_only: Sequence[Path], limits: Limits) -> 
     # as empty folders (mode 0755, so that uid 65534 may pass through them).
     binds = {folder: "--ro-bind" for folder in _interpreter_folders()}
     binds.update({path: "--ro-bind" for path in read_only})
-    binds[scratch] = "--bind"
+    binds[scratch] = "--bind" if limits.scratch_bytes is None else "--tmpfs"
     mounted: list[Path] = [Path("/usr")]
     made: set[Path] = {Path("/")}
     if root:
@@ -242,7 +249,10 @@ def _command(argv, scratch: Path, read_only: Sequence[Path], limits: Limits) -> 
         if option:
             if option == "--ro-bind":
                 _readable_by_sandbox(path)
-            cmd += [option, str(path), str(path)]
+            if option == "--tmpfs":  # world-writable: only the sandbox's own user is there to see it
+                cmd += ["--size", str(limits.scratch_bytes), "--perms", "01777", "--tmpfs", str(path)]
+            else:
+                cmd += [option, str(path), str(path)]
             mounted.append(path)
     cmd += ["--chdir", str(scratch)]
 

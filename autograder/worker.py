@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import os
 import sys
+import tempfile
 from pathlib import Path
 
 if __name__ == "__main__":  # run as a file in the sandbox: the kit's folder holds only what the worker may see
@@ -127,6 +128,9 @@ def main(argv=None) -> int:
     from autograder.protocol import Endpoint, ProtocolError, read_frame
 
     torch.set_num_threads(args.threads)
+    # Chosen (and cached) now, while the scratch folder is empty: torch asks for it lazily,
+    # and a student's disk filler must not make the student's own correct code fail.
+    tempfile.gettempdir()
     worker = Worker(Path.cwd())
     endpoint = Endpoint(reader, writer, worker.serve, student_side=True)
     worker.endpoint = endpoint
