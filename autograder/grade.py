@@ -46,6 +46,11 @@ def _grader_env() -> dict:
 WORKER_MARGIN = 15  # seconds the harness keeps, after its worker's limit, to write the report
 
 
+def worker_seconds(task: Task) -> int:
+    """The wall-clock limit of the task's sandboxed worker: the task's, less the harness's margin."""
+    return max(int(task.timeout - WORKER_MARGIN), int(task.timeout * 0.75), 1)
+
+
 def grade_task(task: Task, notebook: Path) -> TaskResult:
     """Run the checks of ``task`` on ``notebook`` in a fresh process; never raises for bad student code."""
     require_sandbox()
@@ -56,7 +61,7 @@ def grade_task(task: Task, notebook: Path) -> TaskResult:
             sys.executable, "-m", "pytest", str(task.checks), "-q", "--assert=plain", "--no-header",
             "-p", "no:cacheprovider", "-p", "autograder.plugin", "--rootdir", str(CHECKS_DIR),
             "-c", str(CHECKS_DIR / "pytest.ini"), f"--notebook={notebook}", f"--report={report}",
-            f"--worker-seconds={task.timeout - WORKER_MARGIN}",
+            f"--worker-seconds={worker_seconds(task)}",
         ]
         try:
             done = subprocess.run(command, cwd=tmp, env=_grader_env(), capture_output=True, text=True,

@@ -167,7 +167,7 @@ class SandboxedWorker:
 def _handed_out(value) -> bool:
     """Objects of the kit's probes and checks (a known schedule, say) that a stand-in may hold."""
     module = type(value).__module__ or ""
-    return module.startswith(("flappy.probes", "flappy.public_checks", "autograder.checks"))
+    return module.startswith(("flappy.probes", "flappy.public_checks"))
 
 
 def trained_policy(worker: SandboxedWorker, recipe: str, mode: str, seed: int, config, keep_weights: bool = False):

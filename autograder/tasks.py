@@ -13,7 +13,11 @@ CHECKS_DIR = Path(__file__).resolve().parent / "checks"
 
 @dataclass(frozen=True)
 class Task:
-    """One autograded task: ``grade_id`` of its nbgrader test cell, and the pytest module that grades it."""
+    """One autograded task: ``grade_id`` of its nbgrader test cell, and the module of checks that grades it.
+
+    The checks of ``test_fm_sample`` are in ``autograder/checks/fm_sample.py`` (grader
+    code, run by the harness's pytest session, not a test of the kit).
+    """
 
     grade_id: str
     notebook: str
@@ -22,7 +26,7 @@ class Task:
 
     @property
     def checks(self) -> Path:
-        return CHECKS_DIR / f"{self.grade_id}.py"
+        return CHECKS_DIR / f"{self.grade_id.removeprefix('test_')}.py"
 
 
 TASKS = {

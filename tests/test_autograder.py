@@ -33,7 +33,7 @@ def test_check_points_add_up_to_the_task_points():
     import importlib
 
     for task in TASKS.values():
-        module = importlib.import_module(f"autograder.checks.{task.grade_id}")
+        module = importlib.import_module(f"autograder.checks.{task.grade_id.removeprefix('test_')}")
         checks = [value for name, value in vars(module).items() if name.startswith("check_") and callable(value)]
         points = [float(mark.args[0]) for check in checks for mark in getattr(check, "pytestmark", [])
                   if mark.name == "points"] + [float(check.points) for check in checks if hasattr(check, "points")]
@@ -63,7 +63,7 @@ def test_an_endless_loop_times_out_and_scores_zero(tmp_path, monkeypatch):
     task = TASKS["test_bc_loss"]
     monkeypatch.setitem(TASKS, "test_bc_loss", type(task)(task.grade_id, task.notebook, task.points, timeout=15))
     result = grade.grade_task(TASKS["test_bc_loss"], path)
-    assert result.points == 0 and "did not finish within 15 s" in result.messages[0]
+    assert result.points == 0 and "did not finish within the grader's 11 s" in result.messages[0]
 
 
 def test_code_that_kills_its_process_scores_zero_with_a_reason(tmp_path):

@@ -41,7 +41,7 @@ def test_the_grader_imports_the_very_public_checks():
     import importlib
 
     for task in (t for tasks in CODE_TASKS.values() for t in tasks):
-        module = importlib.import_module(f"autograder.checks.{task}")
+        module = importlib.import_module(f"autograder.checks.{task.removeprefix('test_')}")
         for check in public_checks(task):
             assert getattr(module, check.__name__) is check, (task, check.__name__)
 

@@ -95,8 +95,8 @@ PLANTS = {
     "model answer in a notebook": (lambda: _solution_line("written_bc_failure"), _plant_in_notebook,
                                    "a model answer line"),
     "hidden-test line in the wheel": (lambda: 'check("test_bc_policy")', _plant_in_wheel, "a hidden-test line"),
-    "hidden check in the wheel": (lambda: _line_of("autograder/checks/test_fm_sample.py", "def check_euler"),
-                                  _plant_in_wheel, "autograder/checks/test_fm_sample.py"),
+    "hidden check in the wheel": (lambda: _line_of("autograder/checks/fm_sample.py", "def check_euler"),
+                                  _plant_in_wheel, "autograder/checks/fm_sample.py"),
     "pass mark in the wheel": (lambda: _line_of("autograder/thresholds.py", "FM_HARD_MIN_MEAN ="), _plant_in_wheel,
                                "autograder/thresholds.py"),
     "bug catalogue in a notebook": (lambda: _line_of("autograder/bugs.py", "def expected"), _plant_in_notebook,
@@ -117,9 +117,9 @@ def test_a_planted_leak_is_found(bundle, plant):
 def test_a_file_of_the_instructors_side_is_a_leak(bundle):
     _, archive = bundle
     members = _members(archive.read_bytes())
-    members[f"{BUNDLE_NAME}/autograder/checks/test_bc_easy.py"] = b"pass\n"
+    members[f"{BUNDLE_NAME}/autograder/checks/bc_easy.py"] = b"pass\n"
     leaks = find_leaks({ARCHIVE_NAME: _zipped(members)})
-    assert leaks == [f"{ARCHIVE_NAME}/{BUNDLE_NAME}/autograder/checks/test_bc_easy.py: a file of the instructor's side"]
+    assert leaks == [f"{ARCHIVE_NAME}/{BUNDLE_NAME}/autograder/checks/bc_easy.py: a file of the instructor's side"]
 
 
 def test_a_leaking_bundle_is_refused_and_nothing_is_written(monkeypatch, tmp_path):
