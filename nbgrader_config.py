@@ -47,6 +47,18 @@ from nbgrader.preprocessors import (  # noqa: E402
 c.Autograde.autograde_preprocessors = [StartHiddenChecks, RestartingExecute, IgnorePattern, ScoreFromHiddenChecks,
                                        LimitOutput, SaveAutoGrades, AssignLatePenalties, CheckCellMetadata]
 
+# The kernel that runs a submission runs in the sandbox (autograder/kernel_sandbox.py): uid 65534, no
+# network, a private copy of the notebook's folder, nothing else of the course folder (no source/, no
+# gradebook, no check modules, no other student). Only RestartingExecute, i.e. autograde: validate and
+# generate_assignment run the instructor's own notebooks. Without a working sandbox, autograde refuses
+# to start unless the instructor set AUTOGRADER_UNSANDBOXED=1 (then the plain kernel runs, and every
+# grade says so).
+from autograder import kernel_sandbox  # noqa: E402
+
+c.RestartingExecute.kernel_manager_class = kernel_sandbox.SandboxedKernelManager
+if kernel_sandbox.is_autograde_command():
+    kernel_sandbox.refuse_autograde_without_sandbox()
+
 # A deleted or edited test cell is restored from the source before grading.
 c.OverwriteCells.add_missing_cells = True
 c.OverwriteCells.enforce_metadata = True

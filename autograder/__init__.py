@@ -27,12 +27,13 @@ def check(grade_id: str, notebook: str | Path | None = None) -> float | None:
     """
     import os
 
-    from autograder.grade import grade_task
-    from autograder.tasks import TASKS
-
     if os.environ.get("NBGRADER_EXECUTION") == "autograde":
+        # Before importing the grader: the sandboxed autograde kernel sees only this file of it.
         print(f"{grade_id}: graded by the grader on the notebook as handed in")
         return None
+
+    from autograder.grade import grade_task
+    from autograder.tasks import TASKS
 
     task = TASKS[grade_id]
     result = grade_task(task, Path(notebook) if notebook else Path.cwd() / task.notebook)

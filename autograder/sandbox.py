@@ -91,8 +91,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Sequence
 
-__all__ = ["Limits", "Result", "SandboxProcess", "SandboxUnavailable", "check_available", "run", "start",
-           "UNSANDBOXED", "unsandboxed", "UNSANDBOXED_NOTE"]
+__all__ = ["Limits", "Result", "SandboxProcess", "SandboxUnavailable", "check_available", "prepare", "run",
+           "start", "UNSANDBOXED", "unsandboxed", "UNSANDBOXED_NOTE"]
 
 UID = GID = 65534  # "nobody" on Debian; the sandboxed code's user and group
 BACKSTOP_SECONDS = 2  # after the wall limit, the sandbox kills itself if its parent did not
@@ -198,7 +198,7 @@ def _readable_by_sandbox(path: Path) -> None:
         )
 
 
-def _command(argv, scratch: Path, read_only: Sequence[Path], limits: Limits) -> list[str]:
+def _command(argv, scratch: Path, read_only: Sequence[Path], limits: Limits, writable: Sequence[Path] = ()) -> list[str]:
     root = os.geteuid() == 0
     bwrap = _tool("bwrap")
     # No --new-session: Popen's start_new_session already leaves the caller's terminal
@@ -226,6 +226,7 @@ def _command(argv, scratch: Path, read_only: Sequence[Path], limits: Limits) -> 
     # as empty folders (mode 0755, so that uid 65534 may pass through them).
     binds = {folder: "--ro-bind" for folder in _interpreter_folders()}
     binds.update({path: "--ro-bind" for path in read_only})
+    binds.update({path: "--bind" for path in writable})
     binds[scratch] = "--bind"
     mounted: list[Path] = [Path("/usr")]
     made: set[Path] = {Path("/")}
@@ -401,6 +402,17 @@ def start(argv: Sequence[str | os.PathLike], *, scratch: Path, read_only: Sequen
     pipe drained, or the command blocks on a full pipe until its wall limit. What the code
     leaves in scratch is the student's: expect symlinks, FIFOs and large files there.
     """
+    scratch, paths, _ = _checked(argv, scratch, [*read_only, *pythonpath], (), limits)
+    check_available()
+    return _launch(argv, scratch, paths, [Path(p).absolute() for p in pythonpath], limits, env)
+
+
+def _overlap(one: Path, other: Path) -> bool:
+    return one == other or one in other.parents or other in one.parents
+
+
+def _checked(argv, scratch, shown, writable, limits) -> tuple[Path, list[Path], list[Path]]:
+    """The arguments of :func:`start` and :func:`prepare`, checked; absolute paths."""
     if not argv:
         raise ValueError("argv is empty")
     if not isinstance(limits, Limits):
@@ -409,15 +421,52 @@ def start(argv: Sequence[str | os.PathLike], *, scratch: Path, read_only: Sequen
     if not scratch.is_dir():
         raise ValueError(f"the scratch folder {scratch} does not exist")
     paths = []
-    for path in [*read_only, *pythonpath]:
+    for path in shown:
         path = Path(path).absolute()
         if not path.exists():
             raise ValueError(f"{path} does not exist, so it cannot be shown to the sandbox")
-        if path == scratch or scratch in path.parents or path in scratch.parents:
+        if _overlap(path, scratch):
             raise ValueError(f"{path} overlaps the scratch folder {scratch}")
         paths.append(path)
+    folders = []
+    for folder in writable:
+        folder = Path(folder).absolute()
+        if not folder.is_dir():
+            raise ValueError(f"the writable folder {folder} does not exist")
+        for other in [scratch, *paths, *folders]:
+            if _overlap(folder, other):
+                raise ValueError(f"the writable folder {folder} overlaps {other}")
+        folders.append(folder)
+    return scratch, paths, folders
+
+
+def prepare(argv: Sequence[str | os.PathLike], *, scratch: Path, read_only: Sequence[Path] = (),
+            pythonpath: Sequence[Path] = (), writable: Sequence[Path] = (), limits: Limits = Limits(),
+            env: Mapping[str, str] | None = None) -> tuple[list[str], dict[str, str]]:
+    """The command line and environment that run ``argv`` in the sandbox, for a caller that starts it itself.
+
+    For code whose parent is not this module's (a Jupyter kernel, which ``jupyter_client``
+    starts and stops). The arguments are those of :func:`start`, plus ``writable``: further
+    existing folders shown read-write at their own paths (e.g. the folder of a kernel's
+    sockets). When the caller is root, ``scratch`` and each ``writable`` folder are handed
+    to uid 65534 (chown, mode 0700) now.
+
+    The caller must start the command with ``subprocess.Popen(command, env=env,
+    start_new_session=True)`` (the sandbox is killed with its process group, e.g.
+    ``os.killpg(pid, SIGKILL)``), from a thread that lives as long as the sandbox should
+    (bwrap's --die-with-parent fires when the starting *thread* ends), and keep the wall
+    limit itself: inside, ``timeout`` kills the command BACKSTOP_SECONDS after
+    ``limits.wall_seconds``, but the code could kill that ``timeout`` first. Nothing caps
+    its output: it goes where the caller sends stdout and stderr.
+    """
+    scratch, paths, folders = _checked(argv, scratch, [*read_only, *pythonpath], writable, limits)
     check_available()
-    return _launch(argv, scratch, paths, [Path(p).absolute() for p in pythonpath], limits, env)
+    command = _command(argv, scratch, paths, limits, folders)
+    if os.geteuid() == 0:
+        for folder in (scratch, *folders):
+            os.chown(folder, UID, GID)
+            os.chmod(folder, 0o700)
+    return command, _environment(scratch, [Path(p).absolute() for p in pythonpath], env)
 
 
 # bwrap's --die-with-parent (PR_SET_PDEATHSIG) fires when the *thread* that started it
