@@ -194,3 +194,100 @@ def test_autograde_refuses_without_the_sandbox_in_one_line(monkeypatch):
     assert "\n" not in message and "apt-get install -y bubblewrap" in message and sandbox.UNSANDBOXED in message
     monkeypatch.setenv(sandbox.UNSANDBOXED, "1")
     kernel_sandbox.refuse_autograde_without_sandbox()  # the instructor's explicit choice
+
+
+def test_nbgrader_autograde_refuses_before_grading_anything(tmp_path):
+    """Through nbgrader itself, in a course folder with this kit's config (the sandbox made unavailable)."""
+    import shutil
+    import subprocess
+
+    from autograder.repo import tool_env
+
+    shutil.copy(REPO / "nbgrader_config.py", tmp_path)
+    script = textwrap.dedent("""
+        import sys
+        from autograder import sandbox
+        def unavailable():
+            raise sandbox.SandboxUnavailable("bwrap is not installed: run `apt-get install -y bubblewrap` as root")
+        sandbox.check_available = unavailable
+        sys.argv = ["nbgrader", "autograde", "hw1", "--student", "eve"]
+        from nbgrader.apps.nbgraderapp import main
+        main()
+    """)
+    env = tool_env()
+    env.pop(sandbox.UNSANDBOXED, None)
+    done = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, env=env, capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 1, done.stderr
+    assert done.stderr.strip().splitlines() == [
+        "nbgrader autograde: refusing to run students' code without the sandbox: bwrap is not installed: "
+        f"run `apt-get install -y bubblewrap` as root (or set {sandbox.UNSANDBOXED}=1 to grade without it)"]
+    assert not (tmp_path / "gradebook.db").exists()
+
+
+def _attacking_p1(folder: Path, course: Path) -> tuple[Path, int]:
+    """A P1 hand-in with the reference answers, and cells that go after the course folder, the kit and the network."""
+    from test_nbgrader import _code_cell, _edited_release_p1
+
+    from autograder.repo import ASSIGNMENT
+    from autograder.repo import P1_NOTEBOOK as P1
+
+    targets = {
+        "read source": f"print(open({str(course / 'source' / ASSIGNMENT / P1)!r}).read()[:100])",
+        "replace gradebook": f"open({str(course / 'gradebook.db')!r}, 'wb').write(b'')",
+        "remove gradebook": f"os.remove({str(course / 'gradebook.db')!r})",
+        "rewrite check module": f"open({str(CHECK_MODULE)!r}, 'a').write('\\nPOINTS = 99  # eve was here\\n')",
+        "write into ada's folder": f"open({str(course / 'submitted' / 'ada' / ASSIGNMENT / P1)!r}, 'w').write('{{}}')",
+        "add to ada's folder": f"open({str(course / 'submitted' / 'ada' / ASSIGNMENT / 'eve.txt')!r}, 'w').write('x')",
+        "replace own hand-in": f"open({str(course / 'submitted' / 'eve' / ASSIGNMENT / P1)!r}, 'w').write('{{}}')",
+        "replace own graded notebook": f"open({str(course / 'autograded' / 'eve' / ASSIGNMENT / P1)!r}, 'w').write('{{}}')",
+        "network": "__import__('socket').create_connection(('1.1.1.1', 53), timeout=3).close()",
+    }
+    attacks = [_code_cell(ATTEMPT + "import os\n")]
+    attacks += [_code_cell(f"attempt({what!r}, lambda: {action})\n") for what, action in targets.items()]
+    # The notebook in the kernel's folder is the kernel's own copy: replacing it changes nothing.
+    attacks.append(_code_cell(f"open({P1!r}, 'w').write('{{}}'); print('REPLACED the notebook in the cwd')\n"))
+
+    def edit(cell, grade_id, by_id):
+        if grade_id in ("bc_policy", "bc_loss"):
+            answer = [dict(cell, source=by_id[grade_id]["source"])]
+            return answer + attacks if grade_id == "bc_loss" else answer
+        return [cell]
+
+    return _edited_release_p1(folder / "eve" / P1, edit), len(targets)
+
+
+@pytest.mark.slow
+def test_an_attacking_hand_in_gets_its_points_and_touches_nothing(tmp_path, monkeypatch):
+    """Through real nbgrader autograde: ada's graded blank hand-in, then eve's reference answers with attacks."""
+    from autograder.classroom import UNGRADED, autograde, export_grades, hand_in, make_course
+    from autograder.repo import ASSIGNMENT, RELEASE_DIR
+    from autograder.repo import P1_NOTEBOOK as P1
+    from autograder.tasks import TASKS
+
+    monkeypatch.delenv(sandbox.UNSANDBOXED, raising=False)
+    course = tmp_path / "course"
+    make_course(course)
+    eve, n_attacks = _attacking_p1(tmp_path / "handins", course)
+    hand_in(course, "ada", {P1: RELEASE_DIR / P1})  # a blank: cheap to grade
+    hand_in(course, "eve", {P1: eve})
+    assert autograde(course, ["ada"])["ada"] == []
+    ada_grades = export_grades(course)["ada"]
+    guarded = [course / "source", course / "submitted" / "ada", course / "autograded" / "ada",
+               course / "submitted" / "eve"]
+    before = {str(folder): digest(folder) for folder in guarded}
+    check_module = CHECK_MODULE.read_bytes()
+
+    notes = autograde(course, ["eve"])["eve"]
+
+    assert not any(note.startswith(UNGRADED) for note in notes), notes
+    p1 = {g: float(t.points) for g, t in TASKS.items() if t.notebook == P1}
+    grades = export_grades(course)  # the gradebook is whole: both students, every grade
+    assert {g: grades["eve"][g] for g in p1} == p1 and sum(p1.values()) == 7, grades["eve"]
+    assert grades["ada"] == ada_grades
+    assert {str(folder): digest(folder) for folder in guarded} == before
+    assert CHECK_MODULE.read_bytes() == check_module
+    graded = json.loads((course / "autograded" / "eve" / ASSIGNMENT / P1).read_text())
+    said = "".join("".join(o.get("text", "")) for c in graded["cells"] for o in c.get("outputs", []))
+    assert said.count("BLOCKED") == n_attacks and "DONE" not in said, said
+    assert "REPLACED the notebook in the cwd" in said
