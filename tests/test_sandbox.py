@@ -443,3 +443,34 @@ def test_unavailable_sandbox_names_the_fix(monkeypatch):
         monkeypatch.undo()
         sandbox._availability_problem.cache_clear()
     sandbox.check_available()
+
+
+def test_prepare_gives_a_command_to_start_elsewhere_with_writable_folders(scratch, tmp_path):
+    """prepare() is start() for a caller that runs Popen itself (the autograde kernel): same sandbox, and
+    ``writable`` folders beside the scratch folder."""
+    sockets, shown, hidden = tmp_path / "sockets", tmp_path / "shown.txt", tmp_path / "hidden.txt"
+    sockets.mkdir()
+    shown.write_text("shown")
+    hidden.write_text("hidden")
+    code = textwrap.dedent(f"""
+        import os
+        open({str(sockets / 'made.txt')!r}, "w").write("made")
+        print(os.getuid(), open({str(shown)!r}).read(), os.path.exists({str(hidden)!r}), os.getcwd())
+        try:
+            open({str(shown)!r}, "w")
+        except OSError:
+            print("read-only")
+    """)
+    command, env = sandbox.prepare([sys.executable, "-c", code], scratch=scratch, read_only=[shown],
+                                   writable=[sockets], limits=QUICK, env={"MPLBACKEND": "Agg"})
+    assert env["MPLBACKEND"] == "Agg" and env["HOME"] == str(scratch) and "PYTHONPATH" not in env
+    done = subprocess.run(command, env=env, capture_output=True, timeout=60, start_new_session=True)
+    assert done.returncode == 0, done.stderr.decode(errors="replace")
+    assert done.stdout.decode().splitlines() == [f"65534 shown False {scratch}", "read-only"]
+    assert (sockets / "made.txt").read_text() == "made"
+    for overlapping in ([scratch], [tmp_path], [sockets, sockets / "sub"]):
+        (sockets / "sub").mkdir(exist_ok=True)
+        with pytest.raises(ValueError, match="overlaps"):
+            sandbox.prepare([sys.executable, "-c", "pass"], scratch=scratch, writable=overlapping)
+    with pytest.raises(ValueError, match="overlaps"):
+        sandbox.prepare([sys.executable, "-c", "pass"], scratch=scratch, read_only=[shown], writable=[tmp_path])
