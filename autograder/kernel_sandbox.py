@@ -22,8 +22,8 @@ only while it starts: once its five sockets are there the grader takes the folde
 checks that each entry is a socket, and only then connects, so the grader, root, never
 follows a link the student planted). The connection file lies outside that folder,
 shown read-only. Interrupts go as ``interrupt_request`` messages (``interrupt_mode =
-"message"``): a SIGINT to the sandbox's process group would reach bubblewrap and
-``timeout``, not the kernel. Shutdown, kill and restart work as jupyter_client does them:
+"message"``): a SIGINT to the sandbox's process group (jupyter_client's signal mode)
+reaches bubblewrap, not the kernel, and ends the whole sandbox. Shutdown, kill and restart work as jupyter_client does them:
 killing the process group kills the sandbox (its PID namespace) and all in it; a restart
 starts a fresh sandbox on the same private copy, with a fresh socket folder.
 
@@ -174,7 +174,9 @@ class SandboxedKernelManager(AsyncKernelManager):
             return await super()._async_pre_start_kernel(**kw)
         sandbox.check_available()
         if self._home is None:
-            home = Path(tempfile.mkdtemp(prefix="kernel-sandbox-"))
+            # A Unix socket's path has at most 107 bytes: a long TMPDIR falls back to /tmp.
+            parent = tempfile.gettempdir() if len(tempfile.gettempdir()) < 60 else "/tmp"
+            home = Path(tempfile.mkdtemp(prefix="kernel-sandbox-", dir=parent))
             _private_copy(kw.get("cwd"), home / "work")
             lib = home / "lib"
             (lib / "autograder").mkdir(mode=0o755, parents=True)
