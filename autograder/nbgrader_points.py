@@ -34,6 +34,7 @@ from nbconvert.preprocessors import Preprocessor
 from nbformat import NotebookNode
 from traitlets import Bool
 
+from autograder.kernel_sandbox import note_if_unsandboxed
 from autograder.repo import tool_env
 from autograder.tasks import TASKS, tasks_of
 
@@ -81,7 +82,7 @@ class ScoreFromHiddenChecks(Preprocessor):
         for cell in nb.cells:
             grade_id = _grade_id(cell)
             if grade_id in TASKS:
-                cell.outputs = _outputs(grade_id, results.get(grade_id), problem)
+                cell.outputs = note_if_unsandboxed(_outputs(grade_id, results.get(grade_id), problem))
         return nb, resources
 
     def _results(self, started) -> tuple[dict, str | None]:
