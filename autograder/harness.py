@@ -54,6 +54,34 @@ def _is_data(value) -> bool:
     return False
 
 
+def serve_the_graders_objects(endpoint: Endpoint, op: str, body: dict, codec):
+    """Answer the worker's requests about the harness's objects: a narrow set, see the module docstring."""
+    target = body.get("obj")
+    if isinstance(target, Proxy):
+        raise TypeError("not an object of the grader's")
+    if op == "getattr":
+        name = body.get("name")
+        if not isinstance(name, str) or not name.isidentifier() or name.startswith("_"):
+            raise AttributeError(f"the grader's {type(target).__name__} has no attribute {name!r} for your code")
+        value = getattr(target, name)
+        if _is_data(value) or isinstance(value, (nn.Module, Proxy)) or _handed_out(value):
+            return value
+        if inspect.ismethod(value) and value.__self__ is target and name in CALLABLE_METHODS:
+            return value
+        raise AttributeError(f"your code may not use .{name} of the grader's {type(target).__name__}: "
+                             "it may call it, read its data, and reach its model and schedule")
+    if op == "call":
+        callable_here = isinstance(target, nn.Module) or (
+            inspect.ismethod(target) and target.__name__ in CALLABLE_METHODS)
+        if not callable_here:
+            raise TypeError(f"the grader's {type(target).__name__} cannot be called")
+        args, kwargs = body.get("args", []), body.get("kwargs", {})
+        if not isinstance(args, list) or not isinstance(kwargs, dict):
+            raise TypeError("a call's arguments came in the wrong form")
+        return endpoint.run_recorded(body, codec, lambda: target(*args, **kwargs))
+    raise ValueError(f"the worker asked for {str(op)[:40]!r}, which the grader does not serve")
+
+
 class SandboxedWorker:
     """A worker process for one notebook; ``defs`` are its definitions. Close it (or use ``with``)."""
 
@@ -95,31 +123,7 @@ class SandboxedWorker:
                 "a crash, or more memory than the grader allows)")
 
     def _serve(self, op: str, body: dict, codec):
-        """The worker's requests about the harness's objects: a narrow set, see the module docstring."""
-        target = body.get("obj")
-        if isinstance(target, Proxy):
-            raise TypeError("not an object of the grader's")
-        if op == "getattr":
-            name = body.get("name")
-            if not isinstance(name, str) or not name.isidentifier() or name.startswith("_"):
-                raise AttributeError(f"the grader's {type(target).__name__} has no attribute {name!r} for your code")
-            value = getattr(target, name)
-            if _is_data(value) or isinstance(value, (nn.Module, Proxy)) or _handed_out(value):
-                return value
-            if inspect.ismethod(value) and value.__self__ is target and name in CALLABLE_METHODS:
-                return value
-            raise AttributeError(f"your code may not use .{name} of the grader's {type(target).__name__}: "
-                                 "it may call it, read its data, and reach its model and schedule")
-        if op == "call":
-            callable_here = isinstance(target, nn.Module) or (
-                inspect.ismethod(target) and target.__name__ in CALLABLE_METHODS)
-            if not callable_here:
-                raise TypeError(f"the grader's {type(target).__name__} cannot be called")
-            args, kwargs = body.get("args", []), body.get("kwargs", {})
-            if not isinstance(args, list) or not isinstance(kwargs, dict):
-                raise ProtocolError("a call's arguments came in the wrong form")
-            return self.endpoint.run_recorded(body, codec, lambda: target(*args, **kwargs))
-        raise ProtocolError(f"the worker asked for {str(op)[:40]!r}, which the grader does not serve")
+        return serve_the_graders_objects(self.endpoint, op, body, codec)
 
     def train(self, recipe: str, mode: str, seed: int, config, demos, weights: bool = False) -> dict:
         """Train in the worker with the student's blanks on ``demos``: ``{"actor", "losses", "weights"}``."""

@@ -101,7 +101,7 @@ def note_if_unsandboxed(outputs: list) -> list:
 
     A stdout stream, so that nbgrader's scoring (errors, stderr, the cell's value) is unchanged.
     """
-    if not sandbox.unsandboxed():
+    if not sandbox.unsandboxed() or any(sandbox.UNSANDBOXED_NOTE in str(o.get("text", "")) for o in outputs):
         return outputs
     return [NotebookNode(output_type="stream", name="stdout", text=f"- {sandbox.UNSANDBOXED_NOTE}\n"), *outputs]
 

@@ -411,14 +411,14 @@ class Endpoint:
     def _backward(self, body: dict) -> list:
         number, grads = body.get("graph"), body.get("grads")
         if number not in self._graphs or not isinstance(grads, list):
-            raise ProtocolError("a backward pass named no recorded call")
+            raise ValueError("a backward pass named no recorded call")
         leaves, outputs = self._graphs.pop(number)
         if len(grads) != len(outputs):
-            raise ProtocolError("a backward pass brought the wrong number of gradients")
+            raise ValueError("a backward pass brought the wrong number of gradients")
         pairs = [(o, g) for o, g in zip(outputs, grads) if isinstance(g, torch.Tensor)]
         for output, gradient in pairs:
             if gradient.shape != output.shape:
-                raise ProtocolError("a gradient's shape does not match its output")
+                raise ValueError("a gradient's shape does not match its output")
         if pairs:
             with torch.enable_grad():
                 torch.autograd.backward([o for o, _ in pairs], [g.to(o.dtype) for o, g in pairs])

@@ -1,10 +1,12 @@
 """Wall time of grading one submission (both notebooks, hidden checks included).
 
-    python -m benchmarks.bench_grading [--repeats 1]
+    python -m benchmarks.bench_grading [--repeats 1] [--baseline REV]
 
 Measures nbgrader autograde of the reference submission in a fresh demo course, and
 the standalone grader (``python -m autograder``) on the same notebooks; writes the
-"Grading" section of benchmarks/RESULTS.md.
+"Grading" section of benchmarks/RESULTS.md. With ``--baseline REV`` the kit as it was
+at git revision REV is measured the same way, in a temporary worktree, each repeat
+beside the current kit's, so that the two are compared on one machine at one time.
 """
 
 from __future__ import annotations
@@ -13,45 +15,85 @@ import argparse
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
-from autograder.classroom import autograde, hand_in, make_course
-from autograder.repo import P1_NOTEBOOK as P1
-from autograder.repo import P2_NOTEBOOK as P2
-from autograder.repo import SOURCE_DIR as SOURCE
 from benchmarks.results import machine_line, median_row, write_section
 
 
+# Run in the kit whose grading is timed (this one, or a baseline's worktree): prints two numbers.
+MEASURE = """
+import subprocess, sys, tempfile, time
+from pathlib import Path
+from autograder.classroom import autograde, hand_in, make_course
+from autograder.repo import P1_NOTEBOOK as P1, P2_NOTEBOOK as P2, SOURCE_DIR as SOURCE
+with tempfile.TemporaryDirectory() as tmp:
+    course = Path(tmp) / "course"
+    make_course(course)
+    hand_in(course, "ada", {P1: SOURCE / P1, P2: SOURCE / P2})
+    start = time.perf_counter()
+    attention = autograde(course, ["ada"])
+    nbgrader = time.perf_counter() - start
+    if attention["ada"]:
+        raise SystemExit(f"autograde of the reference needed attention: {attention['ada']}")
+start = time.perf_counter()
+subprocess.run([sys.executable, "-m", "autograder", str(SOURCE / P1), str(SOURCE / P2)], check=True,
+               capture_output=True)
+print(nbgrader, time.perf_counter() - start)
+"""
+
+
+def _measure(kit: Path) -> tuple[float, float]:
+    """``(nbgrader autograde seconds, python -m autograder seconds)`` of the reference, graded by ``kit``."""
+    from autograder.repo import tool_env
+
+    env = tool_env()
+    env["PYTHONPATH"] = f"{kit}:{env['PYTHONPATH']}"
+    done = subprocess.run([sys.executable, "-c", MEASURE], cwd=kit, env=env, capture_output=True, text=True)
+    if done.returncode:
+        raise SystemExit(f"grading with the kit at {kit} failed: {done.stderr[-2000:]}")
+    nbgrader, standalone = map(float, done.stdout.split()[-2:])
+    return nbgrader, standalone
+
+
 def main() -> None:
+    from autograder.repo import ROOT
+
     parser = argparse.ArgumentParser()
     parser.add_argument("--repeats", type=int, default=1)
+    parser.add_argument("--baseline", help="a git revision to measure beside this kit")
     args = parser.parse_args()
-    nbgrader_times, standalone_times = [], []
-    for _ in range(args.repeats):
-        with tempfile.TemporaryDirectory() as tmp:
-            course = Path(tmp) / "course"
-            make_course(course)
-            hand_in(course, "ada", {P1: SOURCE / P1, P2: SOURCE / P2})
-            start = time.perf_counter()
-            attention = autograde(course, ["ada"])
-            nbgrader_times.append(time.perf_counter() - start)
-            if attention["ada"]:
-                raise SystemExit(f"autograde of the reference needed attention: {attention['ada']}")
-        start = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "autograder", str(SOURCE / P1), str(SOURCE / P2)], check=True,
+    times = {"now": ([], [])}
+    baseline = None
+    if args.baseline:
+        baseline = Path(tempfile.mkdtemp(prefix="baseline-"))
+        subprocess.run(["git", "worktree", "add", "--detach", str(baseline), args.baseline], cwd=ROOT, check=True,
                        capture_output=True)
-        standalone_times.append(time.perf_counter() - start)
+        times["baseline"] = ([], [])
+    try:
+        for _ in range(args.repeats):
+            for name in times:
+                nbgrader, standalone = _measure(ROOT if name == "now" else baseline)
+                times[name][0].append(nbgrader)
+                times[name][1].append(standalone)
+    finally:
+        if baseline:
+            subprocess.run(["git", "worktree", "remove", "--force", str(baseline)], cwd=ROOT, capture_output=True)
+    rows = []
+    for name, (nbgrader_times, standalone_times) in times.items():
+        label = "" if name == "now" else f", the kit at {args.baseline}"
+        rows += [median_row(f"`nbgrader autograde` (executes the notebooks, the hidden checks beside them){label}",
+                            nbgrader_times, "{:.0f}", " s", "≤ 300 s (aim 180)"),
+                 median_row(f"`python -m autograder` (hidden checks only){label}", standalone_times, "{:.0f}", " s",
+                            "—")]
+    command = f"--repeats {args.repeats}" + (f" --baseline {args.baseline}" if args.baseline else "")
     body = "\n".join([
         machine_line(),
         "",
-        f"Command: `make bench-grade` (`python -m benchmarks.bench_grading --repeats {args.repeats}`).",
+        f"Command: `make bench-grade` (`python -m benchmarks.bench_grading {command}`).",
         "",
         "| one submission, both notebooks | median | runs | target |",
         "|---|---|---|---|",
-        median_row("`nbgrader autograde` (executes the notebooks, the hidden checks beside them)", nbgrader_times,
-                   "{:.0f}", " s", "≤ 300 s (aim 180)"),
-        median_row("`python -m autograder` (hidden checks only)", standalone_times, "{:.0f}", " s", "—"),
+        *rows,
     ])
     write_section("Grading", body)
     print(body)
