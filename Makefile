@@ -45,13 +45,18 @@ test: test-fast test-slow
 # grader processes, which share two cores better this way than one worker with two threads.
 PYTEST := OMP_NUM_THREADS=1 $(BIN)/python -m pytest -n 2
 
-# System tools beside Python: bubblewrap, the grader's sandbox. Installed with apt-get where
-# the command runs as root on Debian (as CI does); otherwise one line names the package.
+# System tools beside Python: bubblewrap (the grader's sandbox) and PostgreSQL (the gradebook
+# of parallel grading; its tests start a private server). Installed with apt-get where the
+# command runs as root on Debian (as CI does); otherwise one line names the package.
 system-deps:
 	@command -v bwrap >/dev/null 2>&1 || { \
 	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
 	    apt-get update -qq && apt-get install -y -qq bubblewrap >/dev/null; \
 	  else echo "the grader's sandbox needs bubblewrap: install the package 'bubblewrap' (e.g. sudo apt-get install bubblewrap)"; exit 1; fi; }
+	@{ command -v pg_ctl >/dev/null 2>&1 || ls /usr/lib/postgresql/*/bin/pg_ctl >/dev/null 2>&1; } || { \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	    apt-get update -qq && apt-get install -y -qq postgresql >/dev/null; \
+	  else echo "parallel grading's gradebook needs PostgreSQL: install the package 'postgresql' (e.g. sudo apt-get install postgresql)"; exit 1; fi; }
 
 # The layering contracts of pyproject.toml first (the student library imports nothing of the grader).
 test-fast: $(STAMP) system-deps

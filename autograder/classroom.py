@@ -1,6 +1,8 @@
 """Run nbgrader end to end on a class: generate, collect, autograde, feedback, export, report.
 
     python -m autograder.classroom [--folder demo_class] [--students ada,bo,cy,di]
+    python -m autograder.classroom --workers 2 --postgres          # in parallel, on this machine
+    python -m autograder.classroom --scheduler tcp://HOST:8786 --db-url postgresql://...
 
 builds a course folder beside nothing of the instructor's (a copy of
 ``nbgrader_config.py`` and ``source/``), hands in the demo students' notebooks,
@@ -8,9 +10,15 @@ runs ``nbgrader autograde`` (one student at a time, so one bad submission cannot
 stop the others), ``generate_feedback`` and ``export``, and prints the grade table
 and the submissions that need a person's attention.
 
+With ``--workers N`` or ``--scheduler ADDRESS`` the students are graded in parallel
+on Dask distributed (:mod:`autograder.parallel_grading`), into a PostgreSQL gradebook
+(``--db-url``, or ``--postgres`` for a private server in the course folder); without
+them, one after another into the course's SQLite ``gradebook.db``.
+
 Exit status 0 when nbgrader graded every hand-in (notes such as a restarted kernel
 or a missing notebook are printed, not failures); 3 when some hand-in could not be
-graded at all, so the gradebook lacks its grades.
+graded at all, so the gradebook lacks its grades; 4 when the gradebook's database
+could not be reached.
 """
 
 from __future__ import annotations
@@ -46,10 +54,16 @@ class StudentReport:
     attention: list = field(default_factory=list)  # what a person should look at
 
 
-def nbgrader(folder: Path, *args: str, timeout: int | None = None) -> subprocess.CompletedProcess:
-    """Run one nbgrader command in the course ``folder``."""
-    return subprocess.run([sys.executable, "-m", "nbgrader", *args], cwd=folder, env=tool_env(), capture_output=True,
-                          text=True, timeout=timeout, stdin=subprocess.DEVNULL)
+def nbgrader(folder: Path, *args: str, timeout: int | None = None,
+             die_with_caller: bool = False) -> subprocess.CompletedProcess:
+    """Run one nbgrader command in the course ``folder``.
+
+    ``die_with_caller``: killed when the calling thread's process dies (a Dask worker
+    lost mid-task must not leave its grading running beside the task's second try).
+    """
+    guard = ["setpriv", "--pdeathsig", "KILL", "--"] if die_with_caller and shutil.which("setpriv") else []
+    return subprocess.run([*guard, sys.executable, "-m", "nbgrader", *args], cwd=folder, env=tool_env(),
+                          capture_output=True, text=True, timeout=timeout, stdin=subprocess.DEVNULL)
 
 
 def _checked(done: subprocess.CompletedProcess, what: str) -> None:
@@ -57,16 +71,17 @@ def _checked(done: subprocess.CompletedProcess, what: str) -> None:
         raise RuntimeError(f"nbgrader {what} failed (exit {done.returncode}):\n{done.stderr[-3000:]}")
 
 
-def make_course(folder: Path) -> None:
-    """A fresh course folder with the assignment generated and in its gradebook."""
+def make_course(folder: Path, db_url: str | None = None) -> None:
+    """A fresh course folder with the assignment generated and in its gradebook (``db_url``, or its SQLite file)."""
     if folder.exists():
         shutil.rmtree(folder)
-    make_course_folder(folder)
+    make_course_folder(folder, db_url=db_url)
 
 
-def hand_in(folder: Path, student: str, notebooks: dict[str, Path]) -> None:
+def hand_in(folder: Path, student: str, notebooks: dict[str, Path], db_url: str | None = None) -> None:
     """Put a student's notebooks where nbgrader collects them and add the student to the gradebook."""
-    _checked(nbgrader(folder, "db", "student", "add", student), "db student add")
+    database = ["--db", db_url] if db_url else []
+    _checked(nbgrader(folder, "db", "student", "add", student, *database), "db student add")
     target = folder / "submitted" / student / ASSIGNMENT
     target.mkdir(parents=True, exist_ok=True)
     for name, path in notebooks.items():
@@ -97,31 +112,42 @@ def autograde(folder: Path, students: list[str], timeout: int = 1800,
     attention: dict[str, list[str]] = {}
     extra = [f"--Execute.timeout={cell_timeout}"] if cell_timeout else []
     for student in students:
-        notes = []
         try:
             done = nbgrader(folder, "autograde", ASSIGNMENT, "--student", student, "--force", *extra,
                             timeout=timeout)
         except subprocess.TimeoutExpired:
             attention[student] = [f"{UNGRADED}autograde did not finish within {timeout} s"]
             continue
-        log = done.stdout + done.stderr
-        if done.returncode != 0:
-            notes.append(f"{UNGRADED}autograde exited with status {done.returncode}")
-        for line in log.splitlines():
-            lowered = line.lower()
-            if "| ERROR]" in line or ("| WARNING]" in line and ("timeout" in lowered or "kernel" in lowered)):
-                notes.append(line.split("]", 1)[-1].strip()[:200])
-        attention[student] = list(dict.fromkeys(notes))
+        attention[student] = notes_from(done)
     return attention
 
 
-def export_grades(folder: Path) -> dict[str, dict[str, float]]:
-    """Per student, per graded cell, the points in the gradebook (read through nbgrader's API)."""
+def notes_from(done: subprocess.CompletedProcess) -> list[str]:
+    """What a person should look at in one ``nbgrader autograde`` run: its failure, its errors and timeouts."""
+    notes = []
+    if done.returncode != 0:
+        notes.append(f"{UNGRADED}autograde exited with status {done.returncode}")
+    for line in (done.stdout + done.stderr).splitlines():
+        lowered = line.lower()
+        if "| ERROR]" in line or ("| WARNING]" in line and ("timeout" in lowered or "kernel" in lowered)):
+            notes.append(line.split("]", 1)[-1].strip()[:200])
+    return list(dict.fromkeys(notes))
+
+
+def export_grades(folder: Path | None, db_url: str | None = None,
+                  only: list[str] | None = None) -> dict[str, dict[str, float]]:
+    """Per student, per graded cell, the points in the gradebook (read through nbgrader's API).
+
+    The gradebook is ``db_url``, or the SQLite file of the course ``folder``; ``only``
+    limits it to those students.
+    """
     from nbgrader.api import Gradebook
 
     grades: dict[str, dict[str, float]] = {}
-    with Gradebook(f"sqlite:///{folder / 'gradebook.db'}") as gradebook:
+    with Gradebook(db_url or f"sqlite:///{folder / 'gradebook.db'}") as gradebook:
         for student in gradebook.students:
+            if only is not None and student.id not in only:
+                continue
             scores = {}
             for notebook in NOTEBOOKS:
                 for task in tasks_of(notebook):
@@ -162,6 +188,49 @@ def run_class(folder: Path, students: dict[str, dict[str, str]], feedback: bool 
     return reports
 
 
+class GradebookUnreachable(RuntimeError):
+    """The gradebook's database server could not be reached; the message says what to do."""
+
+
+def run_class_parallel(folder: Path, students: dict[str, dict[str, str]], db_url: str, client,
+                       cell_timeout: int | None = None, progress: bool = True) -> list[StudentReport]:
+    """The whole round with one Dask task per student (see :mod:`autograder.parallel_grading`)."""
+    from autograder.parallel_grading import grade_class, handin_files
+
+    folder = folder.resolve()
+    try:
+        make_course(folder, db_url)
+    except RuntimeError as error:
+        raise _unreachable(db_url, error) from None
+    scratch = folder / "scratch"
+    for student, kinds in students.items():
+        hand_in(folder, student, {name: demo_notebook(kind, name, scratch) for name, kind in kinds.items()}, db_url)
+    graded = grade_class(folder, {s: handin_files(folder, s) for s in students}, db_url, client,
+                         cell_timeout=cell_timeout, progress=progress)
+    for student, result in graded.items():
+        log = folder / "logs" / f"{student}.log"
+        log.parent.mkdir(exist_ok=True)
+        log.write_text(result.log)
+    try:
+        grades = export_grades(None, db_url, only=list(students))
+    except Exception as error:  # the server went away: say so, and what the rerun does
+        raise _unreachable(db_url, error) from None
+    reports = []
+    for student in students:
+        report = StudentReport(student, grades.get(student, {}), graded[student].notes)
+        report.attention += [f"{name} was not handed in" for name in NOTEBOOKS if name not in students[student]]
+        reports.append(report)
+    return reports
+
+
+def _unreachable(db_url: str, error: BaseException) -> GradebookUnreachable:
+    text = str(error).strip().splitlines()
+    return GradebookUnreachable(
+        f"the gradebook at {db_url} could not be used ({text[-1][:300] if text else type(error).__name__}): "
+        "start its server and run the same command again; it grades the whole class again, and a student's "
+        "grades and files are written whole or not at all")
+
+
 def print_table(reports: list[StudentReport]) -> None:
     ids = list(TASKS)
     width = max(len(i) for i in ids)
@@ -187,12 +256,32 @@ def main(argv=None) -> int:
     parser.add_argument("--json", action="store_true", help="end with the grades as one line of JSON")
     parser.add_argument("--cell-timeout", type=int, default=None,
                         help="seconds a notebook cell may run (default: Execute.timeout of nbgrader_config.py)")
+    engine = parser.add_mutually_exclusive_group()
+    engine.add_argument("--workers", type=int, help="grade in parallel on a local Dask cluster of N workers")
+    engine.add_argument("--scheduler", help="grade in parallel on the Dask cluster at this address")
+    database = parser.add_mutually_exclusive_group()
+    database.add_argument("--db-url", help="the gradebook's database (parallel grading: postgresql://...)")
+    database.add_argument("--postgres", action="store_true",
+                          help="start a private PostgreSQL server for the gradebook, in the course folder")
     args = parser.parse_args(argv)
+    if args.workers is not None and args.workers < 1:
+        parser.error("--workers must be at least 1")
+    parallel = args.workers is not None or args.scheduler is not None
+    if parallel and not (args.db_url or args.postgres):
+        parser.error("parallel grading needs a gradebook several graders can write at once: "
+                     "pass --db-url postgresql://... or --postgres")
     unknown = [name for name in args.students.split(",") if name and name not in DEMO_STUDENTS]
     if unknown:
         parser.error(f"unknown demo student(s) {', '.join(unknown)}: choose from {', '.join(DEMO_STUDENTS)}")
     chosen = {name: DEMO_STUDENTS[name] for name in args.students.split(",") if name}
-    reports = run_class(args.folder, chosen, cell_timeout=args.cell_timeout)
+    if parallel:
+        try:
+            reports = _run_parallel(args, chosen)
+        except GradebookUnreachable as error:
+            print(f"error: {error}", file=sys.stderr)
+            return 4
+    else:
+        reports = run_class(args.folder, chosen, cell_timeout=args.cell_timeout)
     print_table(reports)
     if args.json:
         print(json.dumps({r.name: {"scores": r.scores, "attention": r.attention} for r in reports}))
@@ -201,6 +290,33 @@ def main(argv=None) -> int:
         print(f"nbgrader could not grade every submission of: {', '.join(ungraded)}", file=sys.stderr)
         return 3
     return 0
+
+
+def _run_parallel(args, chosen: dict) -> list[StudentReport]:
+    from distributed import Client
+
+    from autograder.gradebook_db import PostgresServer
+    from autograder.parallel_grading import start_local_cluster
+
+    server = None
+    db_url = args.db_url
+    if args.postgres:
+        server = PostgresServer().start()
+        db_url = server.url
+    try:
+        cluster = start_local_cluster(args.workers) if args.workers else None
+        with Client(cluster or args.scheduler) as client:
+            reports = run_class_parallel(args.folder, chosen, db_url, client, cell_timeout=args.cell_timeout)
+        if cluster is not None:
+            cluster.close()
+        if server is not None:  # the gradebook outlives the private server as nbgrader's own file
+            done = nbgrader(args.folder.resolve(), "export", "--db", db_url, "--to",
+                            str(args.folder.resolve() / "grades.csv"))
+            _checked(done, "export")
+        return reports
+    finally:
+        if server is not None:
+            server.remove()
 
 
 if __name__ == "__main__":

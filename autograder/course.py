@@ -23,14 +23,20 @@ from autograder.repo import ASSIGNMENT, NOTEBOOKS, ROOT, tool_env
 from flappy.files import atomic_open
 
 
-def make_course_folder(folder: Path, root: Path = ROOT) -> None:
-    """Copy ``nbgrader_config.py`` and ``source/`` into ``folder`` and run ``nbgrader generate_assignment``."""
+def copy_course_files(folder: Path, root: Path = ROOT) -> None:
+    """Copy ``nbgrader_config.py`` and ``source/`` into ``folder``: what nbgrader needs to grade there."""
     (folder / "source").mkdir(parents=True, exist_ok=True)
     shutil.copy(root / "nbgrader_config.py", folder)
-    shutil.copytree(root / "source" / ASSIGNMENT, folder / "source" / ASSIGNMENT,
+    shutil.copytree(root / "source" / ASSIGNMENT, folder / "source" / ASSIGNMENT, dirs_exist_ok=True,
                     ignore=shutil.ignore_patterns(".ipynb_checkpoints", "__pycache__"))
+
+
+def make_course_folder(folder: Path, root: Path = ROOT, db_url: str | None = None) -> None:
+    """Copy the course files into ``folder`` and run ``nbgrader generate_assignment`` (into ``db_url`` if given)."""
+    copy_course_files(folder, root)
+    database = ["--db", db_url] if db_url else []
     done = subprocess.run(
-        [sys.executable, "-m", "nbgrader", "generate_assignment", ASSIGNMENT, "--force"],
+        [sys.executable, "-m", "nbgrader", "generate_assignment", ASSIGNMENT, "--force", *database],
         cwd=folder, env=tool_env(), capture_output=True, text=True, stdin=subprocess.DEVNULL,
     )
     if done.returncode != 0:

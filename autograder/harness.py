@@ -20,10 +20,10 @@ from __future__ import annotations
 
 import inspect
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
-import shutil
 from dataclasses import asdict
 from pathlib import Path
 

@@ -125,7 +125,7 @@ def main(argv=None) -> int:
     reader, writer = _take_the_streams()
     import torch
 
-    from autograder.protocol import Endpoint, ProtocolError, read_frame
+    from autograder.protocol import Endpoint, ProtocolError
 
     torch.set_num_threads(args.threads)
     # Chosen (and cached) now, while the scratch folder is empty: torch asks for it lazily,

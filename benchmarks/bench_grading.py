@@ -19,7 +19,6 @@ from pathlib import Path
 
 from benchmarks.results import machine_line, median_row, write_section
 
-
 # Run in the kit whose grading is timed (this one, or a baseline's worktree): prints two numbers.
 MEASURE = """
 import subprocess, sys, tempfile, time

@@ -350,8 +350,8 @@ def plot_bc_data_study(results: dict):
     labels = [f"{k:,}" for k in sizes]
     x = np.arange(len(sizes))
     fig, (ax, share_ax) = plt.subplots(1, 2, figsize=(9.5, 3.6), gridspec_kw={"width_ratios": [1.2, 1]})
-    bars = ax.bar(x, [r.mean for r in rows], 0.6, yerr=[r.std for r in rows], capsize=5, color="0.45",
-                  error_kw={"elinewidth": 1.2})
+    ax.bar(x, [r.mean for r in rows], 0.6, yerr=[r.std for r in rows], capsize=5, color="0.45",
+           error_kw={"elinewidth": 1.2})
     for i, r in enumerate(rows):
         ax.text(i, min(r.mean + r.std, MAX_STEPS * 0.93) + 25, f"{r.mean:.0f} ± {r.std:.0f}", ha="center",
                 va="bottom", fontsize=8)

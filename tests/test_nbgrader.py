@@ -49,32 +49,50 @@ def _saboteur_p1(folder: Path) -> Path:
 
 
 @pytest.mark.slow
-def test_a_class_round_trip(tmp_path, capsys):
+def test_a_class_round_trip_in_parallel_into_postgres(tmp_path, capsys):
+    """Two Dask workers grade a class into a PostgreSQL gradebook: the reference, two catalogue bugs, the
+    blank release and a saboteur get, to the point, what one-at-a-time grading into SQLite gives them (the
+    catalogue's expectations, which the SQLite tests of this module and the catalogue test hold it to)."""
+    from distributed import Client
+
     import autograder.classroom as classroom
+    from autograder.bugs import ALL
+    from autograder.gradebook_db import PostgresServer
+    from autograder.parallel_grading import start_local_cluster
 
     eve = _saboteur_p1(tmp_path / "handins")
-    students = {"ada": {P1: "reference", P2: "reference"}, "cy": {P1: "release", P2: "release"}, "eve": {P1: "eve"}}
+    students = {"ada": {P1: "reference", P2: "reference"}, "bo": {P1: "bc_sum_loss"}, "di": {P1: "no_sigmoid"},
+                "cy": {P1: "release", P2: "release"}, "eve": {P1: "eve"}}
     original = classroom.demo_notebook
     classroom.demo_notebook = lambda kind, name, scratch: eve if kind == "eve" else original(kind, name, scratch)
+    course = tmp_path / "course"
     try:
-        reports = {r.name: r for r in run_class(tmp_path / "course", students)}
+        with PostgresServer() as server, start_local_cluster(2) as cluster, Client(cluster) as client:
+            reports = {r.name: r for r in classroom.run_class_parallel(course, students, server.url, client)}
+            in_the_gradebook = export_grades(None, server.url)
     finally:
         classroom.demo_notebook = original
     full = {g: float(t.points) for g, t in TASKS.items()}
+    p1 = [g for g, t in TASKS.items() if t.notebook == P1]
     assert reports["ada"].scores == full, reports["ada"]
+    for name, bug in (("bo", "bc_sum_loss"), ("di", "no_sigmoid")):
+        assert {g: reports[name].scores[g] for g in p1} == ALL[bug].expected(), reports[name]
     assert reports["cy"].scores == {g: 0.0 for g in TASKS}
     eve_scores = reports["eve"].scores
     assert eve_scores["test_bc_policy"] == 3 and eve_scores["test_bc_loss"] == 0 and eve_scores["test_bc_easy"] == 0
     assert any("not handed in" in note for note in reports["eve"].attention)
-    # Feedback exists for everyone and shows the grader call, not the checks.
-    html = (tmp_path / "course" / "feedback" / "ada" / ASSIGNMENT / P2.replace(".ipynb", ".html")).read_text()
+    assert set(in_the_gradebook) == set(students) and in_the_gradebook["ada"] == full
+    # Feedback came back from the workers for everyone, and shows the grader call, not the checks.
+    for name, kinds in students.items():
+        for notebook in kinds:
+            assert (course / "feedback" / name / ASSIGNMENT / notebook.replace(".ipynb", ".html")).exists()
+            assert (course / "autograded" / name / ASSIGNMENT / notebook).exists()
+        assert (course / "logs" / f"{name}.log").read_text()
+    html = (course / "feedback" / "ada" / ASSIGNMENT / P2.replace(".ipynb", ".html")).read_text()
     feedback = unescape(re.sub(r"<[^>]+>", "", html))  # the code is syntax-highlighted span by span
     assert 'check("test_fm_sample")' in feedback
     # The visible checks are in the notebook on purpose; the hidden ones (autograder/checks) must not be.
     assert "def check_" not in feedback and "autograder.probes" not in feedback and "mark.points" not in feedback
-    assert (tmp_path / "course" / "grades.csv").exists()
-    # The gradebook keeps everything when read again.
-    assert export_grades(tmp_path / "course")["ada"] == full
     print_table(list(reports.values()))
     assert "needs attention: eve" in capsys.readouterr().out
 

@@ -9,8 +9,12 @@ import torch
 from flappy.probes import Probe
 
 # The public checks, graded here with the very code the student ran in the notebook.
-from flappy.public_checks.fm_sample import check_queries_at_i_over_n, check_shape_range_and_no_graph  # noqa: F401
-from flappy.public_checks.fm_sample import sample_with, step_count_message
+from flappy.public_checks.fm_sample import (  # noqa: F401
+    check_queries_at_i_over_n,
+    check_shape_range_and_no_graph,
+    sample_with,
+    step_count_message,
+)
 
 
 @pytest.mark.points(1)
