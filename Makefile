@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed
 # nbgrader calls alembic through PATH, so the venv's bin goes first.
 RUN := PATH="$(CURDIR)/$(BIN):$$PATH" MPLBACKEND=Agg
 
-.PHONY: demo system-deps test test-fast test-slow bench bench-train bench-marks bench-grade bench-bundle release solutions check-release student venv clean
+.PHONY: demo system-deps test test-fast test-slow bench bench-train bench-marks bench-grade bench-class bench-bundle release solutions check-release student venv clean
 
 venv: $(STAMP)
 
@@ -77,6 +77,9 @@ bench-marks: $(STAMP)
 
 bench-grade: $(STAMP)
 	$(RUN) $(BIN)/python -m benchmarks.bench_grading
+
+bench-class: $(STAMP) system-deps
+	$(RUN) $(BIN)/python -m benchmarks.bench_class
 
 bench-bundle: $(STAMP)
 	$(RUN) $(BIN)/python -m benchmarks.bench_bundle

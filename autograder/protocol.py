@@ -38,8 +38,9 @@ import torch
 
 MAGIC = b"FMZ1"
 MAX_HEADER = 16 * 1024**2
-MAX_BUFFER = 1024**3
+MAX_BUFFER = 512 * 1024**2
 MAX_BUFFERS = 4096
+MAX_MESSAGE = 512 * 1024**2  # all of one message's buffers together
 MAX_MESSAGE_TEXT = 4000  # characters of an error message kept
 
 # dtype name -> (numpy dtype of the bytes, torch dtype); bfloat16 travels as its 16 bits.
@@ -106,15 +107,16 @@ def read_frame(stream) -> tuple[dict, list[bytes]]:
         raise ProtocolError(f"a message announced {length} header bytes and {count} buffers, over the limits")
     try:
         header = json.loads(_read_exactly(stream, length))
-    except (UnicodeDecodeError, ValueError) as error:
-        raise ProtocolError(f"a message's header is not JSON ({error})") from None
+    except (UnicodeDecodeError, ValueError, RecursionError) as error:
+        raise ProtocolError(f"a message's header is not JSON ({type(error).__name__})") from None
     if not isinstance(header, dict):
         raise ProtocolError("a message's header is not a JSON object")
-    buffers = []
+    buffers, total = [], 0
     for _ in range(count):
         (size,) = struct.unpack(">Q", _read_exactly(stream, 8))
-        if size > MAX_BUFFER:
-            raise ProtocolError(f"a buffer of {size} bytes is over the limit of {MAX_BUFFER}")
+        total += size
+        if size > MAX_BUFFER or total > MAX_MESSAGE:
+            raise ProtocolError(f"a message's buffers are over the limit of {MAX_MESSAGE} bytes")
         buffers.append(_read_exactly(stream, size))
     return header, buffers
 
@@ -316,7 +318,10 @@ class Endpoint:
         try:
             header, buffers = read_frame(self.reader)
             codec = _Codec(self, buffers)
-            body = codec.decode(header.get("body"))
+            try:
+                body = codec.decode(header.get("body"))
+            except RecursionError:
+                raise ProtocolError("a message nests its values too deeply") from None
             if self.share_rng:
                 self._take_rng(header.get("rng"), buffers)
         except ProtocolError as error:

@@ -185,3 +185,15 @@ def test_malformed_values_are_refused(value, problem):
     with pytest.raises(ProtocolError, match=problem):
         endpoint._receive()
     assert endpoint.broken  # and every later use says so
+
+
+def test_a_deeply_nested_or_oversized_message_is_refused():
+    body = b'{"kind": "reply", "body": ' + b'{"t": "list", "items": [' * 5000 + b"]}" * 5000 + b"}"
+    raw = io.BytesIO(b"FMZ1" + struct.pack(">II", len(body), 0) + body)
+    endpoint = Endpoint(raw, io.BytesIO(), lambda *a: None, share_rng=False)
+    with pytest.raises(ProtocolError):
+        endpoint._receive()
+    huge = b"FMZ1" + struct.pack(">II", 2, 2) + b"{}" + struct.pack(">Q", 400 * 1024**2) + b""
+    huge += struct.pack(">Q", 400 * 1024**2)
+    with pytest.raises(ProtocolError):
+        read_frame(io.BytesIO(huge))

@@ -1,0 +1,114 @@
+"""Throughput of grading a class in parallel: a class of 8 with 1 and with 2 Dask workers.
+
+    python -m benchmarks.bench_class [--workers 1,2]
+
+Each student hands in P1 (the reference twice, four catalogue bugs, a correct variant
+and the blank release), graded by ``nbgrader autograde`` and ``generate_feedback`` in
+a Dask task into a private PostgreSQL gradebook, as ``python -m autograder.classroom
+--workers N --postgres`` does. Writes the "Class grading" section of
+benchmarks/RESULTS.md: wall time, students per hour, each student's task time and the
+CPU time of the processes it started, and from those a projection for a large class.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+from autograder.repo import P1_NOTEBOOK as P1
+from benchmarks.results import machine_line, write_section
+
+CLASS = {f"s{i}": {P1: kind} for i, kind in enumerate(
+    ["reference", "reference", "bc_sum_loss", "bc_l1_loss", "no_sigmoid", "two_layers", "bc_explicit_mean",
+     "release"])}
+PROJECTED_STUDENTS, PROJECTED_MACHINES, PROJECTED_CORES = 200, 4, 16
+
+
+def grade_with(workers: int) -> tuple[float, dict]:
+    from distributed import Client
+
+    import autograder.parallel_grading as parallel
+    from autograder.classroom import run_class_parallel
+    from autograder.gradebook_db import PostgresServer
+
+    seen = {}
+    original = parallel.grade_class
+
+    def recording(*args, **kwargs):
+        results = original(*args, **kwargs)
+        seen.update(results)
+        return results
+
+    parallel.grade_class = recording
+    try:
+        with tempfile.TemporaryDirectory() as tmp, PostgresServer() as server:
+            with parallel.start_local_cluster(workers) as cluster, Client(cluster) as client:
+                start = time.perf_counter()
+                reports = run_class_parallel(Path(tmp) / "course", CLASS, server.url, client, progress=False)
+                wall = time.perf_counter() - start
+    finally:
+        parallel.grade_class = original
+    ungraded = [r.name for r in reports if any(n.startswith("not graded") for n in r.attention)]
+    if ungraded:
+        raise SystemExit(f"some students were not graded: {ungraded}")
+    return wall, seen
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--workers", default="1,2")
+    parser.add_argument("--full-seconds", type=float,
+                        help="one full hand-in's nbgrader autograde time (the \"Grading\" section), to project it too")
+    args = parser.parse_args()
+    rows, per_student = [], {}
+    for workers in [int(w) for w in args.workers.split(",")]:
+        wall, seen = grade_with(workers)
+        per_student[workers] = seen
+        tasks = [g.seconds for g in seen.values()]
+        cpu = [g.cpu_seconds for g in seen.values()]
+        rows.append(f"| {workers} | {wall:.0f} s | {len(CLASS) * 3600 / wall:.0f} | {statistics.median(tasks):.0f} s "
+                    f"({min(tasks):.0f}–{max(tasks):.0f}) | {statistics.median(cpu):.0f} s |")
+        print(rows[-1], flush=True)
+    one = per_student[min(per_student)]
+    cpu = statistics.mean(g.cpu_seconds for g in one.values())
+    task = statistics.mean(g.seconds for g in one.values())
+    cores = PROJECTED_MACHINES * PROJECTED_CORES
+    # Workers per machine so that each keeps about the cores one task used on average.
+    per_task_cores = max(cpu / task, 1.0)
+    workers = int(PROJECTED_CORES // per_task_cores) * PROJECTED_MACHINES
+    rounds = -(-PROJECTED_STUDENTS // workers)
+    projected = rounds * task
+    body = "\n".join([
+        machine_line(),
+        "",
+        f"Command: `python -m benchmarks.bench_class --workers {args.workers}`. A class of {len(CLASS)} P1 "
+        "hand-ins (the reference twice, four catalogue bugs, a correct variant, the blank release), graded by "
+        "Dask tasks (`nbgrader autograde --student` and `generate_feedback` each) into a private PostgreSQL "
+        "gradebook.",
+        "",
+        "| workers | wall time | students per hour | one student's task (median, range) | its CPU time (median) |",
+        "|---|---|---|---|---|",
+        *rows,
+        "",
+        f"Where the time goes: a task's CPU time is that of the processes it starts (nbgrader, the sandboxed "
+        f"kernel, the hidden checks' harness and workers); with one worker a task averaged {task:.0f} s of wall "
+        f"time and {cpu:.0f} s of CPU, i.e. {cpu / task:.2f} cores busy: the kernel and the hidden checks already "
+        "run side by side, so two workers on two cores gain less than twice.",
+        "",
+        f"Projection (from these measured means, not measured itself): {PROJECTED_STUDENTS} students on "
+        f"{PROJECTED_MACHINES} machines × {PROJECTED_CORES} cores = {cores} cores, {workers} workers "
+        f"(≈ {per_task_cores:.2f} cores each), {rounds} rounds of {task:.0f} s ≈ {projected / 60:.0f} minutes for "
+        "P1 hand-ins"
+        + (f"; with full hand-ins (P1 and P2, {args.full_seconds:.0f} s each, \"Grading\" above) and the same "
+           f"cores per task, {rounds} rounds ≈ {rounds * args.full_seconds / 60:.0f} minutes." if args.full_seconds
+           else "."),
+    ])
+    write_section("Class grading", body)
+    print(body)
+
+
+if __name__ == "__main__":
+    main()
