@@ -27,12 +27,7 @@ import tempfile
 from dataclasses import asdict
 from pathlib import Path
 
-import numpy as np
-import torch
-from torch import nn
-
 from autograder import sandbox
-from autograder.protocol import Endpoint, ProtocolError, Proxy
 from autograder.repo import ROOT, tool_env
 
 WORKER = Path(__file__).resolve().parent / "worker.py"
@@ -45,6 +40,9 @@ SCRATCH_BYTES = 256 * 1024**2  # its scratch folder is this much memory, not the
 
 
 def _is_data(value) -> bool:
+    import numpy as np
+    import torch
+
     if value is None or isinstance(value, (bool, int, float, str, torch.Tensor, np.ndarray, np.generic)):
         return True
     if isinstance(value, (list, tuple)):
@@ -54,8 +52,12 @@ def _is_data(value) -> bool:
     return False
 
 
-def serve_the_graders_objects(endpoint: Endpoint, op: str, body: dict, codec):
+def serve_the_graders_objects(endpoint, op: str, body: dict, codec):
     """Answer the worker's requests about the harness's objects: a narrow set, see the module docstring."""
+    from torch import nn
+
+    from autograder.protocol import Proxy
+
     target = body.get("obj")
     if isinstance(target, Proxy):
         raise TypeError("not an object of the grader's")
@@ -83,10 +85,15 @@ def serve_the_graders_objects(endpoint: Endpoint, op: str, body: dict, codec):
 
 
 class SandboxedWorker:
-    """A worker process for one notebook; ``defs`` are its definitions. Close it (or use ``with``)."""
+    """A worker process for one notebook; after :meth:`load`, ``defs`` are its definitions. Close it (or ``with``).
 
-    def __init__(self, notebook: Path, seconds: float, threads: int = 1):
+    Starting it imports nothing heavy here, so that the worker's own start-up (Python,
+    torch) runs while the harness's does.
+    """
+
+    def __init__(self, seconds: float, threads: int = 1):
         self.seconds = seconds
+        self.endpoint = self.defs = None
         self._scratch = Path(tempfile.mkdtemp(prefix="worker-"))
         argv = [sys.executable, "-I", str(WORKER), "--threads", str(threads)]
         env = {"OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads), "PYTHONWARNINGS": "ignore",
@@ -102,9 +109,15 @@ class SandboxedWorker:
             self.process = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                             stderr=subprocess.DEVNULL, cwd=self._scratch, env=tool_env(**env),
                                             start_new_session=True)
+
+    def load(self, notebook: Path) -> "SandboxedWorker":
+        """Send the notebook's text; the worker runs its answer cells, as the kernel runs them."""
+        from autograder.protocol import Endpoint
+
         self.endpoint = Endpoint(self.process.stdout, self.process.stdin, self._serve, explain=self._why_it_ended)
         text = Path(notebook).read_text(encoding="utf-8")
         self.defs, _ = self.endpoint.request("load", {"name": Path(notebook).name, "text": text})
+        return self
 
     def _why_it_ended(self, message: str) -> str:
         """What to tell the student when the pipe broke: the worker's limit, its death, or the protocol."""
@@ -127,6 +140,8 @@ class SandboxedWorker:
 
     def train(self, recipe: str, mode: str, seed: int, config, demos, weights: bool = False) -> dict:
         """Train in the worker with the student's blanks on ``demos``: ``{"actor", "losses", "weights"}``."""
+        from autograder.protocol import ProtocolError, Proxy
+
         value, _ = self.endpoint.request("train", {
             "recipe": recipe, "mode": mode, "seed": seed, "config": asdict(config), "weights": weights,
             "states": demos.states, "actions": demos.actions, "episode": demos.episode, "demo_seed": demos.seed})
@@ -137,29 +152,35 @@ class SandboxedWorker:
             raise ProtocolError("the training losses came back in the wrong form")
         return value
 
-    def flow_policy(self, seed: int, weights: dict) -> Proxy:
-        """A flow-matching policy in the worker from saved ``weights``, with the student's schedule."""
+    def flow_policy(self, seed: int, weights: dict):
+        """A flow-matching policy in the worker from saved ``weights``, with the student's schedule (a proxy)."""
+        from autograder.protocol import ProtocolError, Proxy
+
         value, _ = self.endpoint.request("flow_policy", {"seed": seed, "weights": weights})
         if not isinstance(value, Proxy):
             raise ProtocolError("the policy came back in the wrong form")
         return value
 
     def close(self) -> None:
-        try:
-            self.process.stdin.close()
-        except OSError:
-            pass
-        try:
-            self.process.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            pass
+        """End the worker at once: it holds nothing worth a graceful exit, and its teardown costs a second."""
+        if self._scratch is None:
+            return  # closed already
         if self.process.poll() is None:
             if self.sandboxed:
-                self.process.kill()
+                self.process.kill()  # the whole sandbox
             else:
-                os.killpg(self.process.pid, 9)
-            self.process.wait()
+                try:
+                    os.killpg(self.process.pid, 9)
+                except ProcessLookupError:
+                    pass
+        for pipe in (self.process.stdin, self.process.stdout):
+            try:
+                pipe.close()
+            except OSError:
+                pass
+        self.process.wait()
         shutil.rmtree(self._scratch, ignore_errors=True)
+        self._scratch = None
 
     def __enter__(self):
         return self
@@ -182,6 +203,9 @@ def trained_policy(worker: SandboxedWorker, recipe: str, mode: str, seed: int, c
     the worker for one chunk per query; ``weights`` (the velocity net's, for
     ``keep_weights``) are tensors, data like the rest.
     """
+    import torch
+
+    from autograder.protocol import ProtocolError
     from flappy import recipes
     from flappy.demos import collect_demos
     from flappy.training import TrainResult

@@ -204,6 +204,21 @@ class SandboxedKernelManager(AsyncKernelManager):
 
         return Path(autograder.__file__).resolve()
 
+    @staticmethod
+    def _demo_cache() -> Path | None:
+        """The grader's cache of expert demonstrations, shown read-only so that a kernel need not collect
+        them again (they are public: the environment's, not the course's); None where uid 65534 may not read it.
+
+        Read-only, so that no submission can plant demonstrations for the next one; a kernel that
+        needs one missing from it collects it in memory (flappy.demos warns and goes on).
+        """
+        from flappy.demos import cache_dir
+
+        folder = cache_dir().resolve()
+        if not folder.is_dir() or not folder.stat().st_mode & stat.S_IROTH or not folder.stat().st_mode & stat.S_IXOTH:
+            return None
+        return folder
+
     def write_connection_file(self, **kwargs) -> None:
         super().write_connection_file(**kwargs)
         if self.sandboxed:
@@ -217,10 +232,13 @@ class SandboxedKernelManager(AsyncKernelManager):
         argv = [sys.executable, *kernel_cmd[kernel_cmd.index("ipykernel_launcher") - 1:]]
         home = self._home
         host_env = kw.get("env") or os.environ
+        shown = [self._flappy_folder(), self._autograder_init(), home / "kernel.json"]
+        demos = self._demo_cache()
         command, env = sandbox.prepare(
-            argv, scratch=home / "work", read_only=[self._flappy_folder(), self._autograder_init(), home / "kernel.json"],
+            argv, scratch=home / "work", read_only=shown + ([demos] if demos else []),
             pythonpath=[home / "lib"], writable=[home / "ipc"], limits=self.limits,
             env={**{name: host_env[name] for name in PASSED_ENV if name in host_env},
+                 **({"FLAPPY_CACHE_DIR": str(demos)} if demos else {}),
                  # The grader's pid means nothing in the sandbox's PID namespace; 1 = no parent to watch
                  # (bwrap kills the kernel when the grader goes), and ipykernel prints no console hint.
                  "JPY_PARENT_PID": "1"})

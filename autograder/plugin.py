@@ -27,6 +27,11 @@ def pytest_addoption(parser):
 
 def pytest_configure(config):
     config.addinivalue_line("markers", "points(n): points this check is worth")
+    if config.getoption("--notebook"):  # first: the worker starts up while this process does
+        from autograder.harness import SandboxedWorker
+        from autograder.thresholds import GRADER_THREADS
+
+        config.stash[_WORKER] = SandboxedWorker(config.getoption("--worker-seconds"), GRADER_THREADS)
     import torch
 
     from autograder.thresholds import GRADER_THREADS
@@ -35,17 +40,19 @@ def pytest_configure(config):
     config.pluginmanager.register(Scores(config.getoption("--report")), "autograder-scores")
 
 
+_WORKER = pytest.StashKey()
+
+
 @pytest.fixture(scope="session")
 def worker(request):
     """The sandboxed worker holding the notebook's answer cells, loaded as the kernel runs them."""
-    from autograder.harness import SandboxedWorker
     from autograder.protocol import ProtocolError
-    from autograder.thresholds import GRADER_THREADS
 
+    started = request.config.stash[_WORKER]
     try:
-        started = SandboxedWorker(Path(request.config.getoption("--notebook")),
-                                  request.config.getoption("--worker-seconds"), GRADER_THREADS)
+        started.load(Path(request.config.getoption("--notebook")))
     except ProtocolError as error:
+        started.close()
         pytest.fail(str(error), pytrace=False)
     yield started
     started.close()
@@ -95,5 +102,8 @@ class Scores:
             self.results.append(entry)
 
     def pytest_sessionfinish(self, session, exitstatus):
+        started = session.config.stash.get(_WORKER, None)
+        if started is not None:
+            started.close()  # also when no check asked for it
         if self.path:
             Path(self.path).write_text(json.dumps(self.results))

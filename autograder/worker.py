@@ -131,6 +131,12 @@ def main(argv=None) -> int:
     # Chosen (and cached) now, while the scratch folder is empty: torch asks for it lazily,
     # and a student's disk filler must not make the student's own correct code fail.
     tempfile.gettempdir()
+    # What a first check would otherwise wait for (meta tensors' registrations, autograd's engine,
+    # the loader), done now, while the harness is starting up on the other core.
+    _ = torch.empty(1, device="meta") + 1
+    probe = torch.zeros(1, requires_grad=True)
+    (probe * 2).sum().backward()
+    import flappy.notebook_loader  # noqa: F401
     worker = Worker(Path.cwd())
     endpoint = Endpoint(reader, writer, worker.serve, student_side=True)
     worker.endpoint = endpoint
