@@ -87,13 +87,12 @@ def is_autograde_command(argv: list[str] | None = None) -> bool:
 
 def refuse_autograde_without_sandbox() -> None:
     """Exit with one line naming the fix unless the sandbox runs here or the instructor opted out."""
-    if sandbox.unsandboxed():
-        return
+    from autograder.grade import require_sandbox
+
     try:
-        sandbox.check_available()
+        require_sandbox()
     except sandbox.SandboxUnavailable as problem:
-        raise SystemExit(f"nbgrader autograde: refusing to run students' code without the sandbox: {problem} "
-                         f"(or set {sandbox.UNSANDBOXED}=1 to grade without it)") from None
+        raise SystemExit(f"nbgrader autograde: refusing to run students' code: {problem}") from None
 
 
 def note_if_unsandboxed(outputs: list) -> list:

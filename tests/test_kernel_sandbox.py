@@ -220,8 +220,9 @@ def test_nbgrader_autograde_refuses_before_grading_anything(tmp_path):
                           timeout=120)
     assert done.returncode == 1, done.stderr
     assert done.stderr.strip().splitlines() == [
-        "nbgrader autograde: refusing to run students' code without the sandbox: bwrap is not installed: "
-        f"run `apt-get install -y bubblewrap` as root (or set {sandbox.UNSANDBOXED}=1 to grade without it)"]
+        "nbgrader autograde: refusing to run students' code: grading needs the sandbox: bwrap is not installed: "
+        f"run `apt-get install -y bubblewrap` as root (or set {sandbox.UNSANDBOXED}=1 to grade without it, "
+        "which every grade will then say)"]
     assert not (tmp_path / "gradebook.db").exists()
 
 
