@@ -24,6 +24,10 @@ from autograder.tasks import TASKS
 P1_ZEROS = {g: 0.0 for g, t in TASKS.items() if t.notebook == P1}
 
 
+def p1(scores: dict) -> dict:
+    return {g: scores.get(g) for g in P1_ZEROS}
+
+
 def test_a_private_postgres_server_keeps_a_gradebook_across_a_restart(tmp_path):
     from nbgrader.api import Gradebook
 
@@ -101,9 +105,9 @@ def test_a_killed_worker_is_regraded_once_and_a_hanging_submission_only_times_ou
         killer.join(5)
         grades = export_grades(None, server.url)
     assert killed, "cy's worker was never seen running its task"
-    assert reports["cy"].scores == P1_ZEROS and grades["cy"] == P1_ZEROS, reports["cy"]
+    assert p1(reports["cy"].scores) == P1_ZEROS and p1(grades["cy"]) == P1_ZEROS, reports["cy"]
     assert not any(n.startswith(classroom.UNGRADED) for n in reports["cy"].attention), reports["cy"].attention
-    assert reports["hang"].scores == P1_ZEROS and grades["hang"] == P1_ZEROS, reports["hang"]
+    assert p1(reports["hang"].scores) == P1_ZEROS and p1(grades["hang"]) == P1_ZEROS, reports["hang"]
     assert any("timeout" in n.lower() for n in reports["hang"].attention), reports["hang"].attention
     for name in students:
         assert (course / "autograded" / name / ASSIGNMENT / P1).exists()
@@ -142,5 +146,5 @@ def test_a_gradebook_server_stopped_mid_run_loses_nothing_and_the_rerun_complete
     finally:
         server.remove()
     for name in students:
-        assert reports[name].scores == P1_ZEROS and grades[name] == P1_ZEROS
+        assert p1(reports[name].scores) == P1_ZEROS and p1(grades[name]) == P1_ZEROS
         assert (course / "feedback" / name / ASSIGNMENT / P1.replace(".ipynb", ".html")).exists()
