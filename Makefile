@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed
 # nbgrader calls alembic through PATH, so the venv's bin goes first.
 RUN := PATH="$(CURDIR)/$(BIN):$$PATH" MPLBACKEND=Agg
 
-.PHONY: demo system-deps test test-fast test-slow bench bench-train bench-marks bench-grade bench-class bench-bundle release solutions check-release student venv clean
+.PHONY: demo system-deps sandbox-deps gradebook-deps test test-fast test-slow bench bench-train bench-marks bench-grade bench-class bench-bundle release solutions check-release student venv clean
 
 venv: $(STAMP)
 
@@ -18,7 +18,7 @@ $(STAMP): environment.txt pyproject.toml
 	$(BIN)/python -m pip install --quiet -r environment.txt
 	touch $(STAMP)
 
-demo: $(STAMP)
+demo: $(STAMP) sandbox-deps
 	$(RUN) $(BIN)/python -m autograder.classroom
 	$(RUN) $(BIN)/python -m flappy --method bc --env hard --notebook source/hw1/p1_behaviour_cloning.ipynb
 	$(RUN) $(BIN)/python -m flappy --method bc_flow --env hard --notebook source/hw1/p2_flow_matching.ipynb
@@ -48,11 +48,15 @@ PYTEST := OMP_NUM_THREADS=1 $(BIN)/python -m pytest -n 2
 # System tools beside Python: bubblewrap (the grader's sandbox) and PostgreSQL (the gradebook
 # of parallel grading; its tests start a private server). Installed with apt-get where the
 # command runs as root on Debian (as CI does); otherwise one line names the package.
-system-deps:
+system-deps: sandbox-deps gradebook-deps
+
+sandbox-deps:
 	@command -v bwrap >/dev/null 2>&1 || { \
 	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
 	    apt-get update -qq && apt-get install -y -qq bubblewrap >/dev/null; \
 	  else echo "the grader's sandbox needs bubblewrap: install the package 'bubblewrap' (e.g. sudo apt-get install bubblewrap)"; exit 1; fi; }
+
+gradebook-deps:
 	@{ command -v pg_ctl >/dev/null 2>&1 || ls /usr/lib/postgresql/*/bin/pg_ctl >/dev/null 2>&1; } || { \
 	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
 	    apt-get update -qq && apt-get install -y -qq postgresql >/dev/null; \
@@ -75,7 +79,7 @@ bench-train: $(STAMP)
 bench-marks: $(STAMP)
 	$(RUN) $(BIN)/python -m benchmarks.bench_pass_marks
 
-bench-grade: $(STAMP)
+bench-grade: $(STAMP) sandbox-deps
 	$(RUN) $(BIN)/python -m benchmarks.bench_grading
 
 bench-class: $(STAMP) system-deps
