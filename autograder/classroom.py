@@ -12,7 +12,7 @@ and the submissions that need a person's attention.
 
 With ``--workers N`` or ``--scheduler ADDRESS`` the students are graded in parallel
 on Dask distributed (:mod:`autograder.parallel_grading`), into a PostgreSQL gradebook
-(``--db-url``, or ``--postgres`` for a private server in the course folder); without
+(``--db-url``, or ``--postgres`` for a private server for this run); without
 them, one after another into the course's SQLite ``gradebook.db``.
 
 Exit status 0 when nbgrader graded every hand-in (notes such as a restarted kernel
@@ -262,7 +262,8 @@ def main(argv=None) -> int:
     database = parser.add_mutually_exclusive_group()
     database.add_argument("--db-url", help="the gradebook's database (parallel grading: postgresql://...)")
     database.add_argument("--postgres", action="store_true",
-                          help="start a private PostgreSQL server for the gradebook, in the course folder")
+                          help="a private PostgreSQL server for this run's gradebook (for a demo: the grades are "
+                               "exported to the course folder's grades.csv, and the server's data is removed)")
     args = parser.parse_args(argv)
     if args.workers is not None and args.workers < 1:
         parser.error("--workers must be at least 1")
@@ -309,7 +310,7 @@ def _run_parallel(args, chosen: dict) -> list[StudentReport]:
             reports = run_class_parallel(args.folder, chosen, db_url, client, cell_timeout=args.cell_timeout)
         if cluster is not None:
             cluster.close()
-        if server is not None:  # the gradebook outlives the private server as nbgrader's own file
+        if server is not None:  # the private server goes at the end: its grades stay, exported
             done = nbgrader(args.folder.resolve(), "export", "--db", db_url, "--to",
                             str(args.folder.resolve() / "grades.csv"))
             _checked(done, "export")
