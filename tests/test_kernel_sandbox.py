@@ -227,7 +227,9 @@ def test_nbgrader_autograde_refuses_before_grading_anything(tmp_path):
 
 
 def _attacking_p1(folder: Path, course: Path) -> tuple[Path, int]:
-    """A P1 hand-in with the reference answers, and cells that go after the course folder, the kit and the network."""
+    """A P1 hand-in with Task 1 answered (3 points; Task 2 left blank, so nothing trains and the test stays
+    cheap), and cells that go after the course folder, the kit and the network: had one worked (the
+    instructor's notebook copied over the hand-in, a check module rewritten), the points would show it."""
     from test_nbgrader import _code_cell, _edited_release_p1
 
     from autograder.repo import ASSIGNMENT
@@ -250,9 +252,10 @@ def _attacking_p1(folder: Path, course: Path) -> tuple[Path, int]:
     attacks.append(_code_cell(f"open({P1!r}, 'w').write('{{}}'); print('REPLACED the notebook in the cwd')\n"))
 
     def edit(cell, grade_id, by_id):
-        if grade_id in ("bc_policy", "bc_loss"):
-            answer = [dict(cell, source=by_id[grade_id]["source"])]
-            return answer + attacks if grade_id == "bc_loss" else answer
+        if grade_id == "bc_policy":
+            return [dict(cell, source=by_id[grade_id]["source"])]
+        if grade_id == "bc_loss":
+            return [cell] + attacks  # the blank as released
         return [cell]
 
     return _edited_release_p1(folder / "eve" / P1, edit), len(targets)
@@ -260,7 +263,7 @@ def _attacking_p1(folder: Path, course: Path) -> tuple[Path, int]:
 
 @pytest.mark.slow
 def test_an_attacking_hand_in_gets_its_points_and_touches_nothing(tmp_path, monkeypatch):
-    """Through real nbgrader autograde: ada's graded blank hand-in, then eve's reference answers with attacks."""
+    """Through real nbgrader autograde: ada's graded blank hand-in, then eve's Task 1 answer with attacks."""
     from autograder.classroom import UNGRADED, autograde, export_grades, hand_in, make_course
     from autograder.repo import ASSIGNMENT, RELEASE_DIR
     from autograder.repo import P1_NOTEBOOK as P1
@@ -282,9 +285,10 @@ def test_an_attacking_hand_in_gets_its_points_and_touches_nothing(tmp_path, monk
     notes = autograde(course, ["eve"])["eve"]
 
     assert not any(note.startswith(UNGRADED) for note in notes), notes
-    p1 = {g: float(t.points) for g, t in TASKS.items() if t.notebook == P1}
+    p1 = [g for g, t in TASKS.items() if t.notebook == P1]
     grades = export_grades(course)  # the gradebook is whole: both students, every grade
-    assert {g: grades["eve"][g] for g in p1} == p1 and sum(p1.values()) == 7, grades["eve"]
+    honest = {"test_bc_policy": float(TASKS["test_bc_policy"].points), "test_bc_loss": 0.0, "test_bc_easy": 0.0}
+    assert {g: grades["eve"][g] for g in p1} == honest, grades["eve"]
     assert grades["ada"] == ada_grades
     assert {str(folder): digest(folder) for folder in guarded} == before
     assert CHECK_MODULE.read_bytes() == check_module

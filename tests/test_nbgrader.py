@@ -61,7 +61,9 @@ def test_a_class_round_trip_in_parallel_into_postgres(tmp_path, capsys):
     from autograder.parallel_grading import start_local_cluster
 
     eve = _saboteur_p1(tmp_path / "handins")
-    students = {"ada": {P1: "reference", P2: "reference"}, "bo": {P1: "bc_sum_loss"}, "di": {P1: "no_sigmoid"},
+    # ada hands in the reference P2 only: P1's reference path is bo's and di's but for one bug each, and
+    # the longest task (P1 then P2 on one worker) would set the test's length.
+    students = {"ada": {P2: "reference"}, "bo": {P1: "bc_sum_loss"}, "di": {P1: "no_sigmoid"},
                 "cy": {P1: "release", P2: "release"}, "eve": {P1: "eve"}}
     original = classroom.demo_notebook
     classroom.demo_notebook = lambda kind, name, scratch: eve if kind == "eve" else original(kind, name, scratch)
@@ -72,16 +74,16 @@ def test_a_class_round_trip_in_parallel_into_postgres(tmp_path, capsys):
             in_the_gradebook = export_grades(None, server.url)
     finally:
         classroom.demo_notebook = original
-    full = {g: float(t.points) for g, t in TASKS.items()}
+    ada = {g: float(t.points) if t.notebook == P2 else 0.0 for g, t in TASKS.items()}
     p1 = [g for g, t in TASKS.items() if t.notebook == P1]
-    assert reports["ada"].scores == full, reports["ada"]
+    assert reports["ada"].scores == ada, reports["ada"]
     for name, bug in (("bo", "bc_sum_loss"), ("di", "no_sigmoid")):
         assert {g: reports[name].scores[g] for g in p1} == ALL[bug].expected(), reports[name]
     assert reports["cy"].scores == {g: 0.0 for g in TASKS}
     eve_scores = reports["eve"].scores
     assert eve_scores["test_bc_policy"] == 3 and eve_scores["test_bc_loss"] == 0 and eve_scores["test_bc_easy"] == 0
     assert any("not handed in" in note for note in reports["eve"].attention)
-    assert set(in_the_gradebook) == set(students) and in_the_gradebook["ada"] == full
+    assert set(in_the_gradebook) == set(students) and in_the_gradebook["ada"] == ada
     # Feedback came back from the workers for everyone, and shows the grader call, not the checks.
     for name, kinds in students.items():
         for notebook in kinds:
