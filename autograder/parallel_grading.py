@@ -44,7 +44,6 @@ class Graded:
     files: dict = field(default_factory=dict)  # path in the course folder -> bytes
     log: str = ""
     seconds: float = 0.0  # wall time of the task
-    cpu_seconds: float = 0.0  # CPU time of the processes it started (nbgrader, kernels, hidden checks)
     worker: str = ""
 
 
@@ -57,7 +56,7 @@ def grade_student(student: str, handin: dict[str, bytes], db_url: str, cell_time
     from autograder.classroom import UNGRADED, nbgrader, notes_from
     from autograder.course import copy_course_files
 
-    start, cpu_start = time.perf_counter(), _children_cpu()
+    start = time.perf_counter()
     kit_root = Path(kit) if kit else ROOT
     with tempfile.TemporaryDirectory(prefix=f"grade-{student}-") as tmp:
         course = Path(tmp) / "course"
@@ -74,8 +73,7 @@ def grade_student(student: str, handin: dict[str, bytes], db_url: str, cell_time
                             timeout=timeout, die_with_caller=True)
         except subprocess.TimeoutExpired:
             return Graded(student, False, [f"{UNGRADED}autograde did not finish within {timeout} s"],
-                          seconds=time.perf_counter() - start, cpu_seconds=_children_cpu() - cpu_start,
-                          worker=_here())
+                          seconds=time.perf_counter() - start, worker=_here())
         notes = notes_from(done)
         log = done.stdout + done.stderr
         graded = done.returncode == 0
@@ -92,16 +90,7 @@ def grade_student(student: str, handin: dict[str, bytes], db_url: str, cell_time
                 for path in sorted(folder.rglob("*")) if folder.is_dir() else []:
                     if path.is_file():
                         files[str(path.relative_to(course))] = path.read_bytes()
-    return Graded(student, graded, notes, files, log[-20000:], time.perf_counter() - start,
-                  _children_cpu() - cpu_start, _here())
-
-
-def _children_cpu() -> float:
-    """CPU seconds of this process's finished children and theirs (a worker runs one task at a time)."""
-    import resource
-
-    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return usage.ru_utime + usage.ru_stime
+    return Graded(student, graded, notes, files, log[-20000:], time.perf_counter() - start, _here())
 
 
 def _here() -> str:

@@ -13,6 +13,7 @@ CPU time of the processes it started, and from those a projection for a large cl
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import tempfile
 import time
@@ -27,7 +28,18 @@ CLASS = {f"s{i}": {P1: kind} for i, kind in enumerate(
 PROJECTED_STUDENTS, PROJECTED_MACHINES, PROJECTED_CORES = 200, 4, 16
 
 
-def grade_with(workers: int) -> tuple[float, dict]:
+def _busy_seconds() -> float:
+    """CPU seconds this machine has spent busy (all cores, all processes) since boot, from /proc/stat.
+
+    Measured machine-wide because a sandbox's processes end killed, and a killed
+    process's CPU time reaches no parent's resource usage.
+    """
+    fields = [int(x) for x in Path("/proc/stat").read_text().splitlines()[0].split()[1:]]
+    idle = fields[3] + fields[4]  # idle, iowait
+    return (sum(fields[:8]) - idle) / os.sysconf("SC_CLK_TCK")
+
+
+def grade_with(workers: int) -> tuple[float, float, dict]:
     from distributed import Client
 
     import autograder.parallel_grading as parallel
@@ -46,15 +58,15 @@ def grade_with(workers: int) -> tuple[float, dict]:
     try:
         with tempfile.TemporaryDirectory() as tmp, PostgresServer() as server:
             with parallel.start_local_cluster(workers) as cluster, Client(cluster) as client:
-                start = time.perf_counter()
+                start, busy = time.perf_counter(), _busy_seconds()
                 reports = run_class_parallel(Path(tmp) / "course", CLASS, server.url, client, progress=False)
-                wall = time.perf_counter() - start
+                wall, busy = time.perf_counter() - start, _busy_seconds() - busy
     finally:
         parallel.grade_class = original
     ungraded = [r.name for r in reports if any(n.startswith("not graded") for n in r.attention)]
     if ungraded:
         raise SystemExit(f"some students were not graded: {ungraded}")
-    return wall, seen
+    return wall, busy, seen
 
 
 def main() -> None:
@@ -65,15 +77,14 @@ def main() -> None:
     args = parser.parse_args()
     rows, per_student = [], {}
     for workers in [int(w) for w in args.workers.split(",")]:
-        wall, seen = grade_with(workers)
-        per_student[workers] = seen
+        wall, busy, seen = grade_with(workers)
+        per_student[workers] = (seen, busy)
         tasks = [g.seconds for g in seen.values()]
-        cpu = [g.cpu_seconds for g in seen.values()]
         rows.append(f"| {workers} | {wall:.0f} s | {len(CLASS) * 3600 / wall:.0f} | {statistics.median(tasks):.0f} s "
-                    f"({min(tasks):.0f}–{max(tasks):.0f}) | {statistics.median(cpu):.0f} s |")
+                    f"({min(tasks):.0f}–{max(tasks):.0f}) | {busy / len(CLASS):.0f} s |")
         print(rows[-1], flush=True)
-    one = per_student[min(per_student)]
-    cpu = statistics.mean(g.cpu_seconds for g in one.values())
+    one, busy = per_student[min(per_student)]
+    cpu = busy / len(CLASS)
     task = statistics.mean(g.seconds for g in one.values())
     cores = PROJECTED_MACHINES * PROJECTED_CORES
     # Workers per machine so that each keeps about the cores one task used on average.
@@ -89,14 +100,15 @@ def main() -> None:
         "Dask tasks (`nbgrader autograde --student` and `generate_feedback` each) into a private PostgreSQL "
         "gradebook.",
         "",
-        "| workers | wall time | students per hour | one student's task (median, range) | its CPU time (median) |",
+        "| workers | wall time | students per hour | one student's task (median, range) | CPU per student (machine-wide) |",
         "|---|---|---|---|---|",
         *rows,
         "",
-        f"Where the time goes: a task's CPU time is that of the processes it starts (nbgrader, the sandboxed "
-        f"kernel, the hidden checks' harness and workers); with one worker a task averaged {task:.0f} s of wall "
-        f"time and {cpu:.0f} s of CPU, i.e. {cpu / task:.2f} cores busy: the kernel and the hidden checks already "
-        "run side by side, so two workers on two cores gain less than twice.",
+        f"Where the time goes: CPU per student is the machine's busy time over the run divided by the class "
+        f"(nbgrader, the sandboxed kernel, the hidden checks' harness and sandboxed workers, the database, Dask); "
+        f"with one worker a task averaged {task:.0f} s of wall time and {cpu:.0f} s of CPU, i.e. "
+        f"{cpu / task:.2f} cores busy: the kernel and the hidden checks already run side by side, so two workers "
+        "on two cores gain less than twice.",
         "",
         f"Projection (from these measured means, not measured itself): {PROJECTED_STUDENTS} students on "
         f"{PROJECTED_MACHINES} machines × {PROJECTED_CORES} cores = {cores} cores, {workers} workers "
