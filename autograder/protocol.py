@@ -377,6 +377,17 @@ class Endpoint:
             return
         self._send({"kind": "reply"}, result)
 
+    def serve_forever(self) -> int:
+        """Answer the other side's requests until it closes the pipe (0) or sends what is not a request (2)."""
+        while True:
+            try:
+                header, body, codec = self._receive()
+            except ProtocolError:
+                return 0
+            if header.get("kind") != "request" or not isinstance(body, dict) or not isinstance(header.get("op"), str):
+                return 2
+            self.answer(header["op"], body, codec)
+
     # calls with gradients
     def call(self, op: str, body: dict, inputs: Any) -> Any:
         """Request ``op`` whose ``body`` holds ``inputs``; the reply's tensors keep their gradient path back.

@@ -125,7 +125,7 @@ def main(argv=None) -> int:
     reader, writer = _take_the_streams()
     import torch
 
-    from autograder.protocol import Endpoint, ProtocolError
+    from autograder.protocol import Endpoint
 
     torch.set_num_threads(args.threads)
     # Chosen (and cached) now, while the scratch folder is empty: torch asks for it lazily,
@@ -140,15 +140,7 @@ def main(argv=None) -> int:
     worker = Worker(Path.cwd())
     endpoint = Endpoint(reader, writer, worker.serve, student_side=True)
     worker.endpoint = endpoint
-    while True:
-        try:
-            header, body, codec = endpoint._receive()
-        except ProtocolError:
-            return 0  # the harness closed the pipe: grading is over
-        if header.get("kind") != "request" or not isinstance(body, dict) or not isinstance(header.get("op"), str):
-            return 2
-        endpoint.answer(header["op"], body, codec)
-
+    return endpoint.serve_forever()  # until the harness closes the pipe: grading is over
 
 if __name__ == "__main__":
     raise SystemExit(main())

@@ -33,7 +33,7 @@ class StudentSide:
         self.harness = Endpoint(os.fdopen(harness_in, "rb"), os.fdopen(harness_out, "wb"),
                                 lambda op, body, codec: serve_the_graders_objects(self.harness, op, body, codec),
                                 share_rng=share_rng)
-        threading.Thread(target=self._loop, daemon=True).start()
+        threading.Thread(target=self.endpoint.serve_forever, daemon=True).start()
 
     def _serve(self, op, body, codec):
         if op == "namespace":
@@ -44,14 +44,6 @@ class StudentSide:
             target, args, kwargs = body["obj"], body["args"], body["kwargs"]
             return self.endpoint.run_recorded(body, codec, lambda: target(*args, **kwargs))
         raise ValueError(op)
-
-    def _loop(self):
-        while True:
-            try:
-                header, body, codec = self.endpoint._receive()
-            except ProtocolError:
-                return
-            self.endpoint.answer(header["op"], body, codec)
 
     def definitions(self) -> Proxy:
         return self.harness.request("namespace", {})[0]
