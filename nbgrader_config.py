@@ -56,6 +56,12 @@ c.Autograde.autograde_preprocessors = [StartHiddenChecks, RestartingExecute, Ign
 from autograder import kernel_sandbox  # noqa: E402
 
 c.RestartingExecute.kernel_manager_class = kernel_sandbox.SandboxedKernelManager
+
+# Under autograde the kernel's run only makes the feedback. The studies at the end of each notebook
+# (STUDIES in autograder/nbgrader_execute.py: more demonstrations, other experts, other step counts)
+# grade nothing and take close to half of its time, so they are not run again: the feedback shows
+# their outputs as handed in, under a line saying so. To run them again as well:
+# c.RestartingExecute.not_rerun = {}
 if kernel_sandbox.is_autograde_command():
     kernel_sandbox.refuse_autograde_without_sandbox()
 

@@ -11,6 +11,14 @@ makes the outputs a student reads, and the points come from the hidden checks:
   a folder of its own and starts ``python -m autograder`` on it in the background, so
   the checks (the grader's own training among them) run while the kernel runs the
   notebook, and their time never counts against the kernel's cell timeout.
+  At a student's first notebook it also starts the checks of the student's later
+  notebooks, from the files handed in, at a lower CPU priority: Problem 2's training
+  then runs while the kernel still works through Problem 1. Those checks depend on
+  nothing but the notebook's answer cells (:func:`flappy.notebook_loader.answer_cells`);
+  when nbgrader reaches that notebook, its early checks are kept if the answer cells
+  nbgrader prepared are the same, and started again on nbgrader's copy if not.
+  Before any of this, the demonstrations the notebooks collect are put into the
+  grader's cache (once per machine), which the sandboxed kernel reads.
 * :class:`ScoreFromHiddenChecks` runs after the execution: it waits for the checks and
   replaces the outputs of every autograded cell with their result, the messages and
   the points, whatever the kernel did to that cell. ``SaveAutoGrades`` then reads the
@@ -22,7 +30,10 @@ nothing under ``nbgrader autograde``.
 
 from __future__ import annotations
 
+import atexit
+import functools
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -32,11 +43,15 @@ from pathlib import Path
 import nbformat
 from nbconvert.preprocessors import Preprocessor
 from nbformat import NotebookNode
+from nbgrader.coursedir import CourseDirectory
 from traitlets import Bool
 
 from autograder.kernel_sandbox import note_if_unsandboxed
 from autograder.repo import tool_env
 from autograder.tasks import TASKS, tasks_of
+from flappy.demos import cache_path, prepare_demos
+from flappy.notebook_loader import answer_cells
+from flappy.recipes import LESSON_DEMOS
 
 _KEY = "autograder_hidden_checks"
 
@@ -46,8 +61,48 @@ def _grade_id(cell) -> str | None:
     return meta.get("grade_id") if meta.get("grade") and cell.get("cell_type") == "code" else None
 
 
+# CPU priority of the checks: below the kernel, which is the longest chain of work in
+# a submission's grading; checks started early, for a later notebook, lower still.
+NICE_NOW, NICE_EARLY = 5, 15
+
+# Checks started early for a later notebook of the student being graded: (student, notebook) -> started.
+_EARLY: dict[tuple[str, str], dict] = {}
+
+
+def _start(nb, name: str, nice: int) -> dict:
+    """Start ``python -m autograder`` on a private, read-only copy of ``nb`` (its file name: ``name``)."""
+    folder = Path(tempfile.mkdtemp(prefix="hidden-checks-"))
+    copy = folder / name
+    nbformat.write(nb, str(copy))
+    copy.chmod(0o444)
+    # Files, not pipes: checks started early may run long before anyone reads what they print.
+    with open(folder / "out.txt", "w") as out, open(folder / "err.txt", "w") as err:
+        process = subprocess.Popen(
+            [sys.executable, "-m", "autograder", str(copy), "--json"], cwd=folder, env=tool_env(),
+            stdout=out, stderr=err, stdin=subprocess.DEVNULL, preexec_fn=functools.partial(os.nice, nice))
+    return {"process": process, "folder": str(folder), "notebook": str(copy), "answers": answer_cells(nb)}
+
+
+def _discard(started: dict) -> None:
+    started["process"].kill()
+    started["process"].wait()
+    shutil.rmtree(started["folder"], ignore_errors=True)
+
+
+@atexit.register
+def _discard_early_checks() -> None:
+    """Checks started for a notebook that nbgrader then never reached (it stopped, or was told to skip it)."""
+    while _EARLY:
+        _discard(_EARLY.popitem()[1])
+
+
+def _graded_notebooks_after(name: str) -> list[str]:
+    """The graded notebooks that nbgrader reaches after ``name`` (it goes through a submission's files sorted)."""
+    return sorted(notebook for notebook in {task.notebook for task in TASKS.values()} if notebook > name)
+
+
 class StartHiddenChecks(Preprocessor):
-    """Start the hidden checks on a private copy of the notebook as handed in."""
+    """Start the hidden checks on a private copy of the notebook as handed in (and, early, of the others)."""
 
     enabled = Bool(True).tag(config=True)  # nbconvert skips a preprocessor that is not enabled
 
@@ -55,15 +110,37 @@ class StartHiddenChecks(Preprocessor):
         name = f"{resources['nbgrader']['notebook']}.ipynb"
         if not tasks_of(name):
             return nb, resources
-        folder = Path(tempfile.mkdtemp(prefix="hidden-checks-"))
-        copy = folder / name
-        nbformat.write(nb, str(copy))
-        copy.chmod(0o444)
-        process = subprocess.Popen(
-            [sys.executable, "-m", "autograder", str(copy), "--json"], cwd=folder, env=tool_env(),
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True)
-        resources[_KEY] = {"process": process, "folder": str(folder), "notebook": str(copy)}
+        student = resources["nbgrader"]["student"]
+        for key in [key for key in _EARLY if key[0] != student]:
+            _discard(_EARLY.pop(key))
+        try:
+            if not all(cache_path(*spec).exists() for spec in LESSON_DEMOS):
+                self.log.info("Collecting the notebooks' demonstrations into the grader's cache (once per machine)")
+            prepare_demos(LESSON_DEMOS, progress=False)
+        except OSError as error:  # the kernel then collects what it needs itself: slower, not wrong
+            self.log.warning("Could not put the notebooks' demonstrations in the grader's cache: %s", error)
+        early = _EARLY.pop((student, name), None)
+        if early is not None and early["answers"] != answer_cells(nb):
+            self.log.info("Answer cells of %s differ from the file handed in; starting its checks again", name)
+            _discard(early)
+            early = None
+        resources[_KEY] = early or _start(nb, name, NICE_NOW)
+        self._start_the_others_early(student, resources["nbgrader"]["assignment"], name)
         return nb, resources
+
+    def _start_the_others_early(self, student: str, assignment: str, name: str) -> None:
+        """Start the checks of the student's graded notebooks after this one, from the files handed in."""
+        course = CourseDirectory(config=self.config)
+        handed_in = Path(course.format_path(course.submitted_directory, student, assignment))
+        for other in _graded_notebooks_after(name):
+            if (student, other) in _EARLY or not (handed_in / other).is_file():
+                continue
+            try:
+                nb = nbformat.read(str(handed_in / other), as_version=4)
+            except Exception as error:  # nbgrader reports an unreadable notebook when it gets there
+                self.log.info("Not starting the checks of %s early: %s", other, error)
+                continue
+            _EARLY[(student, other)] = _start(nb, other, NICE_EARLY)
 
 
 class ScoreFromHiddenChecks(Preprocessor):
@@ -89,12 +166,15 @@ class ScoreFromHiddenChecks(Preprocessor):
         process = started["process"]
         limit = sum(task.timeout for task in TASKS.values()) + 120
         try:
-            out, err = process.communicate(timeout=limit)
+            process.wait(timeout=limit)
         except subprocess.TimeoutExpired:
             process.kill()
-            process.communicate()
+            process.wait()
             self.log.error("The hidden checks did not finish within %d s", limit)
             return {}, f"the grader's checks did not finish within {limit} s"
+        folder = Path(started["folder"])
+        out = (folder / "out.txt").read_text(errors="replace")
+        err = (folder / "err.txt").read_text(errors="replace")
         try:
             report = json.loads(out.strip().splitlines()[-1])
             tasks = report["notebooks"][started["notebook"]]["tasks"]

@@ -8,7 +8,8 @@ again loads them instead of collecting them again, and a change to the physics
 can never serve stale demonstrations.
 
 The cache folder is ``$FLAPPY_CACHE_DIR``, else ``$XDG_CACHE_HOME/flappy``, else
-``~/.cache/flappy``.
+``~/.cache/flappy``. ``prepare_demos(specs)`` fills it ahead of time (the grader does,
+once per machine, so that no notebook it runs has to collect them again).
 """
 
 from __future__ import annotations
@@ -75,6 +76,36 @@ def cache_dir() -> Path:
     return (Path(xdg) if xdg else Path.home() / ".cache") / "flappy"
 
 
+def cache_path(mode: str, n_episodes: int, seed: int = 0, rule: str = "random") -> Path:
+    """Where ``collect_demos(mode, n_episodes, seed, rule)`` keeps its demonstrations."""
+    return cache_dir() / f"demos-{mode}-{rule}-n{n_episodes}-seed{seed}-{_fingerprint()}.npz"
+
+
+def prepare_demos(specs, progress: bool = True) -> list[Path]:
+    """Collect into the cache every ``(mode, n_episodes, seed, rule)`` of ``specs`` not there yet.
+
+    Several processes of one machine may call this at once (parallel graders): they
+    take turns on a lock file in the cache folder, so each set is collected once.
+    Returns the cache files, in the order of ``specs``.
+    """
+    paths = [cache_path(*spec) for spec in specs]
+    if all(path.exists() for path in paths):
+        return paths
+    folder = cache_dir()
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / ".collecting.lock", "a") as lock:
+        try:
+            import fcntl  # POSIX only; elsewhere two callers may both collect, and either file is right
+        except ImportError:
+            pass
+        else:
+            fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+        for spec, path in zip(specs, paths):
+            if not path.exists():
+                collect_demos(*spec, progress=progress)
+    return paths
+
+
 def collect_demos(
     mode: str = "hard",
     n_episodes: int = 100,
@@ -87,7 +118,7 @@ def collect_demos(
     check_mode(mode)
     if n_episodes < 1:
         raise ValueError(f"n_episodes must be at least 1, got {n_episodes}")
-    path = cache_dir() / f"demos-{mode}-{rule}-n{n_episodes}-seed{seed}-{_fingerprint()}.npz"
+    path = cache_path(mode, n_episodes, seed, rule)
     if cache and path.exists():
         try:
             with np.load(path) as data:

@@ -20,6 +20,17 @@ DEMO_SEED = 0
 BC_TRAIN = TrainConfig(steps=4000, batch_size=256, lr=1e-3, warmup_steps=0, final_lr_fraction=1.0)
 FM_TRAIN = TrainConfig(steps=2000, batch_size=256, lr=2e-3, warmup_steps=100, ema_decay=0.995)
 
+# Every set of demonstrations the two notebooks collect, as ``(mode, n_episodes, seed, rule)``
+# (P1: easy and hard, the data study's 300 and 1000 episodes, the upper-gap expert; P2 and the
+# grader: hard). ``flappy.demos.prepare_demos(LESSON_DEMOS)`` collects them ahead of time.
+DATA_STUDY_EPISODES = (300, 1000)
+LESSON_DEMOS = (
+    ("easy", DEMO_EPISODES, DEMO_SEED, "random"),
+    ("hard", DEMO_EPISODES, DEMO_SEED, "random"),
+    *(("hard", n, DEMO_SEED, "random") for n in DATA_STUDY_EPISODES),
+    ("hard", DEMO_EPISODES, DEMO_SEED, "upper"),
+)
+
 
 def _require(defs, *names: str) -> None:
     missing = [n for n in names if not hasattr(defs, n)]

@@ -142,13 +142,12 @@ def test_messages_name_the_blank_and_the_real_cause(name, task, cause, tmp_path)
 
 
 class _FinishedChecks:
-    """Stands in for the background ``python -m autograder`` process."""
+    """Stands in for the background ``python -m autograder`` process (its output already in its files)."""
 
-    def __init__(self, out, returncode=0):
-        self.out, self.returncode = out, returncode
+    returncode = 0
 
-    def communicate(self, timeout=None):
-        return self.out, "a traceback"
+    def wait(self, timeout=None):
+        return self.returncode
 
 
 def _graded_notebook():
@@ -173,9 +172,128 @@ def test_graded_cells_get_the_points_of_the_grader_not_of_the_kernel(out, points
     from autograder.nbgrader_points import _KEY, ScoreFromHiddenChecks
 
     nb = _graded_notebook()
-    resources = {_KEY: {"process": _FinishedChecks(out), "folder": str(tmp_path / "gone"), "notebook": "x.ipynb"}}
+    folder = tmp_path / "checks"
+    folder.mkdir()
+    (folder / "out.txt").write_text(out)
+    (folder / "err.txt").write_text("a traceback")
+    resources = {_KEY: {"process": _FinishedChecks(), "folder": str(folder), "notebook": "x.ipynb"}}
     nb, resources = ScoreFromHiddenChecks().preprocess(nb, resources)
     (cell,) = nb.cells
     assert cell.outputs[0]["text"] == text
     assert determine_grade(cell) == (points, 3.0)
-    assert _KEY not in resources
+    assert _KEY not in resources and not folder.exists()
+
+
+def test_a_students_later_notebook_is_checked_early_and_that_run_is_kept_only_for_the_same_answers(
+        tmp_path, monkeypatch):
+    import nbformat
+    from traitlets.config import Config
+
+    from autograder import nbgrader_points
+    from autograder.nbgrader_points import _EARLY, _KEY, NICE_EARLY, NICE_NOW, StartHiddenChecks
+    from autograder.repo import P1_NOTEBOOK, P2_NOTEBOOK, source_notebook
+
+    started, discarded = [], []
+
+    def fake_start(nb, name, nice):
+        started.append((name, nice))
+        return {"answers": nbgrader_points.answer_cells(nb), "name": name, "nice": nice}
+
+    monkeypatch.setattr(nbgrader_points, "_start", fake_start)
+    monkeypatch.setattr(nbgrader_points, "_discard", discarded.append)
+    monkeypatch.setattr(nbgrader_points, "prepare_demos", lambda *a, **k: None)
+    for student in ("ada", "bo"):
+        folder = tmp_path / "submitted" / student / "hw1"
+        folder.mkdir(parents=True)
+        for name in (P1_NOTEBOOK, P2_NOTEBOOK):
+            (folder / name).write_bytes(source_notebook(name).read_bytes())
+    config = Config()
+    config.CourseDirectory.root = str(tmp_path)
+
+    def grade(student, name, nb=None):
+        nb = nb or nbformat.read(str(source_notebook(name)), as_version=4)
+        resources = {"nbgrader": {"notebook": name.removesuffix(".ipynb"), "student": student, "assignment": "hw1"}}
+        return StartHiddenChecks(config=config).preprocess(nb, resources)[1][_KEY]
+
+    try:
+        # ada: Problem 2's checks start with Problem 1's, lower, and are the ones kept for it.
+        assert grade("ada", P1_NOTEBOOK)["name"] == P1_NOTEBOOK
+        assert started == [(P1_NOTEBOOK, NICE_NOW), (P2_NOTEBOOK, NICE_EARLY)]
+        assert grade("ada", P2_NOTEBOOK)["nice"] == NICE_EARLY
+        assert len(started) == 2 and not discarded and not _EARLY
+        # bo: nbgrader's copy of Problem 2 has other answer cells than the file: its checks start again.
+        grade("bo", P1_NOTEBOOK)
+        changed = nbformat.read(str(source_notebook(P2_NOTEBOOK)), as_version=4)
+        answer = next(c for c in changed.cells if c.metadata.get("nbgrader", {}).get("grade_id") == "fm_loss")
+        answer.source += "\n# edited"
+        assert grade("bo", P2_NOTEBOOK, changed) == {"answers": nbgrader_points.answer_cells(changed),
+                                                       "name": P2_NOTEBOOK, "nice": NICE_NOW}
+        assert [d["nice"] for d in discarded] == [NICE_EARLY]
+        # A student whose later notebook nbgrader never reached: the early run goes when the next student starts.
+        grade("ada", P1_NOTEBOOK)
+        grade("bo", P1_NOTEBOOK)
+        assert [d["nice"] for d in discarded] == [NICE_EARLY, NICE_EARLY] and list(_EARLY) == [("bo", P2_NOTEBOOK)]
+    finally:
+        _EARLY.clear()
+
+
+def test_the_studies_are_not_run_again_and_show_their_outputs_as_handed_in(tmp_path):
+    import nbformat
+    from traitlets.config import Config
+
+    from autograder.nbgrader_execute import NOT_RERUN, OUTPUTS_TOO_LARGE, RestartingExecute
+
+    def cell(grade_id, source, outputs=()):
+        return nbformat.v4.new_code_cell(source, outputs=list(outputs), metadata={"nbgrader": {
+            "grade": False, "solution": False, "locked": True, "grade_id": grade_id}})
+
+    def notebook(with_outputs):
+        mine = [nbformat.v4.new_output("stream", name="stdout", text="from my own run\n")] if with_outputs else []
+        return nbformat.v4.new_notebook(cells=[
+            cell("setup", "x = 1"), cell("study", "print('ran again'); x = 5", mine), cell("after", "print(x + 1)")])
+
+    handed_in = tmp_path / "submitted" / "ada" / "hw1"
+    handed_in.mkdir(parents=True)
+    nbformat.write(notebook(with_outputs=True), str(handed_in / "p1_behaviour_cloning.ipynb"))
+    config = Config()
+    config.CourseDirectory.root = str(tmp_path)
+    config.RestartingExecute.not_rerun = {"p1_behaviour_cloning": ["study"]}
+    resources = {"nbgrader": {"notebook": "p1_behaviour_cloning", "student": "ada", "assignment": "hw1"},
+                 "metadata": {"path": str(tmp_path)}}
+    nb, _ = RestartingExecute(config=config).preprocess(notebook(with_outputs=False), resources)
+    texts = [[o.get("text") for o in c.outputs] for c in nb.cells]
+    assert texts == [[], [NOT_RERUN, "from my own run\n"], ["2\n"]]  # the study did not run: x stayed 1
+    assert nb.cells[1].execution_count is None
+    config.RestartingExecute.handed_in_output_mb = 0
+    nb, _ = RestartingExecute(config=config).preprocess(notebook(with_outputs=False), resources)
+    assert [o["text"] for o in nb.cells[1].outputs] == [NOT_RERUN, OUTPUTS_TOO_LARGE.format(limit=0)]
+    # Another notebook of the course, or a study list of {}: every cell runs.
+    config.RestartingExecute.not_rerun = {}
+    nb, _ = RestartingExecute(config=config).preprocess(notebook(with_outputs=False), resources)
+    assert [[o.get("text") for o in c.outputs] for c in nb.cells] == [[], ["ran again\n"], ["6\n"]]
+
+
+def test_the_studies_are_ungraded_cells_whose_names_no_later_cell_reads():
+    import ast
+    import json
+
+    from autograder.nbgrader_execute import STUDIES
+    from autograder.repo import NOTEBOOKS, source_notebook
+    from flappy.notebook_loader import without_ipython_syntax
+
+    assert set(STUDIES) == {name.removesuffix(".ipynb") for name in NOTEBOOKS}
+    for name, studies in STUDIES.items():
+        cells = [c for c in json.loads(source_notebook(f"{name}.ipynb").read_text())["cells"]
+                 if c["cell_type"] == "code"]
+        ids = [c["metadata"]["nbgrader"].get("grade_id") for c in cells]
+        assert set(studies) <= set(ids), f"{name}: no cell {set(studies) - set(ids)}"
+        defined = set()
+        for cell, grade_id in zip(cells, ids):
+            meta = cell["metadata"]["nbgrader"]
+            tree = ast.parse(without_ipython_syntax("".join(cell["source"])))
+            if grade_id in studies:
+                assert meta["locked"] and not meta["grade"] and not meta["solution"], f"{name} {grade_id}"
+                defined |= {n.id for n in ast.walk(tree) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)}
+            else:
+                read = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Load)}
+                assert not read & defined, f"{name} {grade_id} reads {read & defined}, defined by a study not re-run"

@@ -51,3 +51,64 @@ def test_different_seeds_differ_and_bad_arguments_fail():
         collect_demos("medium", 1)
     with pytest.raises(ValueError, match="n_episodes"):
         collect_demos("easy", 0)
+
+
+def test_prepare_demos_collects_what_is_missing_once(monkeypatch):
+    from flappy.demos import cache_path, prepare_demos
+
+    specs = [("easy", 2, 13, "random"), ("hard", 1, 13, "upper")]
+    assert prepare_demos(specs, progress=False) == [cache_path(*spec) for spec in specs]
+    assert all(cache_path(*spec).is_file() for spec in specs)
+    monkeypatch.setattr(demos_module, "_collect", lambda *a: pytest.fail("collected again"))
+    prepare_demos(specs, progress=False)
+
+
+def _collections_in(notebook_path) -> set:
+    """``(mode, n_episodes, seed, rule)`` of every ``collect_demos(...)`` call in the notebook's code cells.
+
+    Arguments may be literals, constants of ``flappy.recipes`` or the variable of an
+    enclosing ``for`` loop over a literal tuple; anything else fails the test, which
+    then asks for the set to be added to ``LESSON_DEMOS`` by hand.
+    """
+    import ast
+    import itertools
+    import json
+
+    from flappy import recipes
+    from flappy.notebook_loader import without_ipython_syntax
+
+    found = set()
+    for cell in json.loads(notebook_path.read_text())["cells"]:
+        if cell["cell_type"] != "code":
+            continue
+        tree = ast.parse(without_ipython_syntax("".join(cell["source"])))
+        loops = {}
+        for node in ast.walk(tree):
+            if isinstance(node, ast.For) and isinstance(node.target, ast.Name):
+                loops[node.target.id] = node.iter
+
+        def values(node):
+            if isinstance(node, ast.Name) and node.id in loops:
+                return list(ast.literal_eval(loops[node.id]))
+            if isinstance(node, ast.Name):
+                assert hasattr(recipes, node.id), f"{notebook_path.name}: collect_demos argument {node.id} unknown"
+                return [getattr(recipes, node.id)]
+            return [ast.literal_eval(node)]
+
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Call) and getattr(node.func, "id", getattr(node.func, "attr", "")) == "collect_demos":
+                args = dict(zip(("mode", "n_episodes", "seed", "rule"), node.args))
+                args.update({k.arg: k.value for k in node.keywords})
+                options = [values(args[name]) if name in args else [default]
+                           for name, default in (("mode", "hard"), ("n_episodes", 100), ("seed", 0), ("rule", "random"))]
+                found.update(itertools.product(*options))
+    return found
+
+
+def test_the_lesson_demos_are_every_set_the_notebooks_collect():
+    from autograder.repo import NOTEBOOKS, source_notebook
+    from flappy.recipes import LESSON_DEMOS
+
+    collected = set().union(*(_collections_in(source_notebook(name)) for name in NOTEBOOKS))
+    assert ("hard", 1000, 0, "random") in collected  # the parser sees the data study's loop
+    assert collected == set(LESSON_DEMOS)
