@@ -75,6 +75,13 @@ KERNEL_LIMITS = sandbox.Limits(
 PASSED_ENV = ("NBGRADER_EXECUTION", "MPLBACKEND", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS",
               "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS", "PYTHONHASHSEED", "PYTHONWARNINGS", "TZ")
 
+# Torch threads of the kernel where the grader's environment sets neither variable: one, as the
+# hidden checks use. The kernel shares the machine with the checks (and, on a grading machine, with other
+# submissions); torch's threads wait for each other at every operation, so two threads on a busy
+# core pair ran slower than one: on a slow 2-core machine, Problem 2's training cell ran past the
+# 300 s cell timeout with two threads and took 201 s with one.
+KERNEL_THREADS = {name: "1" for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+
 SOCKETS = ("shell_port", "iopub_port", "stdin_port", "control_port", "hb_port")
 SOCKET_WAIT_SECONDS = 60.0
 
@@ -236,7 +243,8 @@ class SandboxedKernelManager(AsyncKernelManager):
         command, env = sandbox.prepare(
             argv, scratch=home / "work", read_only=shown + ([demos] if demos else []),
             pythonpath=[home / "lib"], writable=[home / "ipc"], limits=self.limits,
-            env={**{name: host_env[name] for name in PASSED_ENV if name in host_env},
+            env={**({} if any(name in host_env for name in KERNEL_THREADS) else KERNEL_THREADS),
+                 **{name: host_env[name] for name in PASSED_ENV if name in host_env},
                  **({"FLAPPY_CACHE_DIR": str(demos)} if demos else {}),
                  # The grader's pid means nothing in the sandbox's PID namespace; 1 = no parent to watch
                  # (bwrap kills the kernel when the grader goes), and ipykernel prints no console hint.

@@ -296,3 +296,14 @@ def test_an_attacking_hand_in_gets_its_points_and_touches_nothing(tmp_path, monk
     said = "".join("".join(o.get("text", "")) for c in graded["cells"] for o in c.get("outputs", []))
     assert said.count("BLOCKED") == n_attacks and "DONE" not in said, said
     assert "REPLACED the notebook in the cwd" in said
+
+
+def test_the_sandboxed_kernel_computes_with_one_torch_thread_unless_the_grader_says_otherwise(tmp_path):
+    nb = notebook("import os, torch; print(os.environ.get(\"OMP_NUM_THREADS\"), torch.get_num_threads())")
+    host = {k: v for k, v in os.environ.items() if k not in ("OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+    for env, threads in ((host, "1"), ({**host, "OMP_NUM_THREADS": "2"}, "2")):
+        client = NotebookClient(nb, timeout=60, kernel_manager_class=SandboxedKernelManager,
+                                resources={"metadata": {"path": str(tmp_path)}})
+        with client.setup_kernel(env=env):
+            client.execute_cell(nb.cells[0], 0)
+        assert text(nb.cells[0]) == f"{threads} {threads}\n"
