@@ -91,9 +91,8 @@ def prepare_demos(specs, progress: bool = True) -> list[Path]:
     paths = [cache_path(*spec) for spec in specs]
     if all(path.exists() for path in paths):
         return paths
-    folder = cache_dir()
-    folder.mkdir(parents=True, exist_ok=True)
-    with open(folder / ".collecting.lock", "a") as lock:
+    os.makedirs(cache_dir(), exist_ok=True)
+    with open(cache_dir() / ".collecting.lock", "a") as lock:
         try:
             import fcntl  # POSIX only; elsewhere two callers may both collect, and either file is right
         except ImportError:

@@ -63,7 +63,9 @@ def test_an_endless_loop_times_out_and_scores_zero(tmp_path, monkeypatch):
     task = TASKS["test_bc_loss"]
     monkeypatch.setitem(TASKS, "test_bc_loss", type(task)(task.grade_id, task.notebook, task.points, timeout=15))
     result = grade.grade_task(TASKS["test_bc_loss"], path)
-    assert result.points == 0 and "did not finish within the grader's 11 s" in result.messages[0]
+    # The worker's 11 s limit ends the loop; on a machine so loaded that the harness itself needs
+    # more than the task's 15 s, the task's own limit does. Either way: zero, and the loop named.
+    assert result.points == 0 and "did not finish within" in result.messages[0], result.messages
 
 
 def test_code_that_kills_its_process_scores_zero_with_a_reason(tmp_path):
