@@ -76,9 +76,11 @@ def _start(nb, name: str, nice: int) -> dict:
     nbformat.write(nb, str(copy))
     copy.chmod(0o444)
     # Files, not pipes: checks started early may run long before anyone reads what they print.
+    # They die with this nbgrader process (killed, say, with its Dask worker), not run on unread.
+    guard = ["setpriv", "--pdeathsig", "KILL", "--"] if shutil.which("setpriv") else []
     with open(folder / "out.txt", "w") as out, open(folder / "err.txt", "w") as err:
         process = subprocess.Popen(
-            [sys.executable, "-m", "autograder", str(copy), "--json"], cwd=folder, env=tool_env(),
+            [*guard, sys.executable, "-m", "autograder", str(copy), "--json"], cwd=folder, env=tool_env(),
             stdout=out, stderr=err, stdin=subprocess.DEVNULL, preexec_fn=functools.partial(os.nice, nice))
     return {"process": process, "folder": str(folder), "notebook": str(copy), "answers": answer_cells(nb)}
 

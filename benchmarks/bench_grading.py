@@ -1,6 +1,6 @@
 """Wall time of grading one submission (both notebooks, hidden checks included).
 
-    python -m benchmarks.bench_grading [--repeats 1] [--baseline REV]
+    python -m benchmarks.bench_grading [--repeats 1] [--baseline REV] [--nbgrader-only]
 
 Measures nbgrader autograde of the reference submission in a fresh demo course, and
 the standalone grader (``python -m autograder``) on the same notebooks; writes the
@@ -45,19 +45,21 @@ with tempfile.TemporaryDirectory() as tmp:
     if attention["ada"]:
         raise SystemExit(f"autograde of the reference needed attention: {attention['ada']}")
 start = time.perf_counter()
-subprocess.run([sys.executable, "-m", "autograder", str(SOURCE / P1), str(SOURCE / P2)], check=True,
-               capture_output=True)
+if "--nbgrader-only" not in sys.argv:
+    subprocess.run([sys.executable, "-m", "autograder", str(SOURCE / P1), str(SOURCE / P2)], check=True,
+                   capture_output=True)
 print(demos, nbgrader, time.perf_counter() - start)
 """
 
 
-def _measure(kit: Path) -> tuple[float, float, float]:
+def _measure(kit: Path, nbgrader_only: bool = False) -> tuple[float, float, float]:
     """``(demonstrations, nbgrader autograde, python -m autograder)`` seconds for the reference, graded by ``kit``."""
     from autograder.repo import tool_env
 
     env = tool_env()
     env["PYTHONPATH"] = f"{kit}:{env['PYTHONPATH']}"
-    done = subprocess.run([sys.executable, "-c", MEASURE], cwd=kit, env=env, capture_output=True, text=True)
+    command = [sys.executable, "-c", MEASURE] + (["--nbgrader-only"] if nbgrader_only else [])
+    done = subprocess.run(command, cwd=kit, env=env, capture_output=True, text=True)
     if done.returncode:
         raise SystemExit(f"grading with the kit at {kit} failed: {done.stderr[-2000:]}")
     demos, nbgrader, standalone = map(float, done.stdout.split()[-3:])
@@ -70,6 +72,7 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--repeats", type=int, default=1)
     parser.add_argument("--baseline", help="a git revision to measure beside this kit")
+    parser.add_argument("--nbgrader-only", action="store_true", help="time nbgrader autograde alone")
     args = parser.parse_args()
     times = {"now": ([], [], [])}
     baseline = None
@@ -81,7 +84,8 @@ def main() -> None:
     try:
         for _ in range(args.repeats):
             for name in times:
-                for kept, seconds in zip(times[name], _measure(ROOT if name == "now" else baseline)):
+                for kept, seconds in zip(times[name], _measure(ROOT if name == "now" else baseline,
+                                                               args.nbgrader_only)):
                     kept.append(seconds)
     finally:
         if baseline:
@@ -90,14 +94,16 @@ def main() -> None:
     for name, (demo_times, nbgrader_times, standalone_times) in times.items():
         label = "" if name == "now" else f", the kit at {args.baseline}"
         rows += [median_row(f"`nbgrader autograde` (executes the notebooks, the hidden checks beside them){label}",
-                            nbgrader_times, "{:.0f}", " s", "≤ 300 s (aim 180)"),
-                 median_row(f"`python -m autograder` (hidden checks only){label}", standalone_times, "{:.0f}", " s",
-                            "—")]
+                            nbgrader_times, "{:.0f}", " s", "≤ 300 s (aim 180)")]
+        if not args.nbgrader_only:
+            rows.append(median_row(f"`python -m autograder` (hidden checks only){label}", standalone_times, "{:.0f}",
+                                   " s", "—"))
     collected = times["now"][0][0]
     note = (f"Before the first run the notebooks' demonstrations were collected into the grader's cache in "
             f"{collected:.0f} s (once per machine; 0 s when they were there already); every autograde above "
             "ran with them in place.")
-    command = f"--repeats {args.repeats}" + (f" --baseline {args.baseline}" if args.baseline else "")
+    command = (f"--repeats {args.repeats}" + (f" --baseline {args.baseline}" if args.baseline else "")
+               + (" --nbgrader-only" if args.nbgrader_only else ""))
     body = "\n".join([
         machine_line(),
         "",
