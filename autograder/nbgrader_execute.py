@@ -36,6 +36,8 @@ KERNEL_DIED = ("the kernel died while running this cell (os._exit, exit(), a cra
 
 NOT_RERUN = ("[not run again by the grader: this study grades nothing. Below are its outputs in the notebook "
              "as you handed it in.]\n")
+NOT_RERUN_NO_OUTPUTS = ("[not run again by the grader: this study grades nothing, and it had no outputs in the "
+                        "notebook as you handed it in.]\n")
 OUTPUTS_TOO_LARGE = "[its outputs as handed in were larger than {limit} MB and are left out]\n"
 
 # The studies of each notebook, by the nbgrader ids of their cells (the notebook's last cells: no
@@ -102,6 +104,8 @@ class RestartingExecute(Execute):
 
     def _kept_outputs(self, grade_id: str) -> list:
         kept = self._handed_in[grade_id]
+        if not kept:
+            return [NotebookNode(output_type="stream", name="stdout", text=NOT_RERUN_NO_OUTPUTS)]
         note = [NotebookNode(output_type="stream", name="stdout", text=NOT_RERUN)]
         if len(nbformat.writes(nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell(outputs=kept)]))) > \
                 self.handed_in_output_mb * 2**20:

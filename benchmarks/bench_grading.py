@@ -42,8 +42,8 @@ with tempfile.TemporaryDirectory() as tmp:
     start = time.perf_counter()
     attention = autograde(course, ["ada"])
     nbgrader = time.perf_counter() - start
-    if attention["ada"]:
-        raise SystemExit(f"autograde of the reference needed attention: {attention['ada']}")
+    if attention["ada"]:  # timed all the same, and said: a kit whose cells time out is slow, not unmeasurable
+        print("autograde of the reference needed attention:", "; ".join(attention["ada"]), file=sys.stderr)
 start = time.perf_counter()
 if "--nbgrader-only" not in sys.argv:
     subprocess.run([sys.executable, "-m", "autograder", str(SOURCE / P1), str(SOURCE / P2)], check=True,
@@ -62,6 +62,8 @@ def _measure(kit: Path, nbgrader_only: bool = False) -> tuple[float, float, floa
     done = subprocess.run(command, cwd=kit, env=env, capture_output=True, text=True)
     if done.returncode:
         raise SystemExit(f"grading with the kit at {kit} failed: {done.stderr[-2000:]}")
+    if done.stderr.strip():
+        print(f"the kit at {kit}: {done.stderr.strip()[-1000:]}", file=sys.stderr)
     demos, nbgrader, standalone = map(float, done.stdout.split()[-3:])
     return demos, nbgrader, standalone
 

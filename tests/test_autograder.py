@@ -243,7 +243,7 @@ def test_the_studies_are_not_run_again_and_show_their_outputs_as_handed_in(tmp_p
     import nbformat
     from traitlets.config import Config
 
-    from autograder.nbgrader_execute import NOT_RERUN, OUTPUTS_TOO_LARGE, RestartingExecute
+    from autograder.nbgrader_execute import NOT_RERUN, NOT_RERUN_NO_OUTPUTS, OUTPUTS_TOO_LARGE, RestartingExecute
 
     def cell(grade_id, source, outputs=()):
         return nbformat.v4.new_code_cell(source, outputs=list(outputs), metadata={"nbgrader": {
@@ -269,6 +269,12 @@ def test_the_studies_are_not_run_again_and_show_their_outputs_as_handed_in(tmp_p
     config.RestartingExecute.handed_in_output_mb = 0
     nb, _ = RestartingExecute(config=config).preprocess(notebook(with_outputs=False), resources)
     assert [o["text"] for o in nb.cells[1].outputs] == [NOT_RERUN, OUTPUTS_TOO_LARGE.format(limit=0)]
+    handed_in_without_outputs = tmp_path / "submitted" / "bo" / "hw1"
+    handed_in_without_outputs.mkdir(parents=True)
+    nbformat.write(notebook(with_outputs=False), str(handed_in_without_outputs / "p1_behaviour_cloning.ipynb"))
+    resources["nbgrader"]["student"] = "bo"
+    nb, _ = RestartingExecute(config=config).preprocess(notebook(with_outputs=False), resources)
+    assert [o["text"] for o in nb.cells[1].outputs] == [NOT_RERUN_NO_OUTPUTS]
     # Another notebook of the course, or a study list of {}: every cell runs.
     config.RestartingExecute.not_rerun = {}
     nb, _ = RestartingExecute(config=config).preprocess(notebook(with_outputs=False), resources)
