@@ -119,6 +119,9 @@ def _private_copy(source: Path | None, target: Path) -> None:
     """
     root = os.geteuid() == 0
     target.mkdir(mode=0o700)
+    # A notebook folder may hold the temporary folder (a notebook run from /tmp itself):
+    # the copy then skips the kernel's own folder instead of copying into itself.
+    own_folder = target.parent.resolve()
 
     def own(path: Path) -> None:
         if root:
@@ -131,6 +134,8 @@ def _private_copy(source: Path | None, target: Path) -> None:
                 if entry.is_symlink():
                     os.symlink(os.readlink(entry.path), there)
                 elif entry.is_dir(follow_symlinks=False):
+                    if Path(entry.path).resolve() == own_folder:
+                        continue
                     there.mkdir(mode=0o700)
                     copy(Path(entry.path), there)
                 elif entry.is_file(follow_symlinks=False):

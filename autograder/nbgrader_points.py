@@ -31,7 +31,6 @@ nothing under ``nbgrader autograde``.
 from __future__ import annotations
 
 import atexit
-import functools
 import json
 import os
 import shutil
@@ -78,10 +77,15 @@ def _start(nb, name: str, nice: int) -> dict:
     # Files, not pipes: checks started early may run long before anyone reads what they print.
     # They die with this nbgrader process (killed, say, with its Dask worker), not run on unread.
     guard = ["setpriv", "--pdeathsig", "KILL", "--"] if shutil.which("setpriv") else []
+    # The priority by `nice`, not a preexec_fn: this process has threads (zmq's, the kernel
+    # client's), and Python code between fork and exec can deadlock there, and Popen with it.
+    lower = ["nice", "-n", str(nice)] if shutil.which("nice") else []
     with open(folder / "out.txt", "w") as out, open(folder / "err.txt", "w") as err:
         process = subprocess.Popen(
-            [*guard, sys.executable, "-m", "autograder", str(copy), "--json"], cwd=folder, env=tool_env(),
-            stdout=out, stderr=err, stdin=subprocess.DEVNULL, preexec_fn=functools.partial(os.nice, nice))
+            [*lower, *guard, sys.executable, "-m", "autograder", str(copy), "--json"], cwd=folder, env=tool_env(),
+            stdout=out, stderr=err, stdin=subprocess.DEVNULL)
+    if not lower:
+        os.setpriority(os.PRIO_PROCESS, process.pid, os.getpriority(os.PRIO_PROCESS, 0) + nice)
     return {"process": process, "folder": str(folder), "notebook": str(copy), "answers": answer_cells(nb)}
 
 

@@ -307,3 +307,15 @@ def test_the_sandboxed_kernel_computes_with_one_torch_thread_unless_the_grader_s
         with client.setup_kernel(env=env):
             client.execute_cell(nb.cells[0], 0)
         assert text(nb.cells[0]) == f"{threads} {threads}\n"
+
+
+def test_the_private_copy_of_a_folder_that_holds_the_kernels_own_folder_skips_it(tmp_path):
+    # a notebook that lies in the temporary folder itself: the kernel's folder is made inside it
+    (tmp_path / "p1.ipynb").write_text("a notebook")
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "x.txt").write_text("data")
+    home = tmp_path / "kernel-sandbox-test"
+    home.mkdir()
+    kernel_sandbox._private_copy(tmp_path, home / "work")
+    assert sorted(p.name for p in (home / "work").iterdir()) == ["data", "p1.ipynb"]
+    assert (home / "work" / "data" / "x.txt").read_text() == "data"
