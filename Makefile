@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed
 # nbgrader calls alembic through PATH, so the venv's bin goes first.
 RUN := PATH="$(CURDIR)/$(BIN):$$PATH" MPLBACKEND=Agg
 
-.PHONY: demo system-deps sandbox-deps gradebook-deps test test-fast test-slow bench bench-train bench-marks bench-grade bench-class bench-bundle release solutions check-release student venv clean
+.PHONY: demo system-deps sandbox-deps gradebook-deps test test-fast test-slow test-catalogue bench bench-train bench-marks bench-grade bench-class bench-bundle release solutions check-release student venv clean
 
 venv: $(STAMP)
 
@@ -68,7 +68,12 @@ test-fast: $(STAMP) system-deps
 	$(RUN) $(PYTEST) -m "not slow" -q
 
 test-slow: $(STAMP) system-deps
-	$(RUN) $(PYTEST) -m slow -q --durations=12
+	$(RUN) $(PYTEST) -m "slow and not catalogue" -q --durations=12
+
+# Every entry of the bug catalogue graded end to end (about 30 minutes more on 2 cores):
+# after changing a check, a pass mark or the training the grader runs.
+test-catalogue: $(STAMP) system-deps
+	$(RUN) $(PYTEST) -m catalogue -q --durations=12
 
 bench: $(STAMP)
 	$(RUN) $(BIN)/python -m benchmarks.bench_env

@@ -12,7 +12,7 @@ makes the outputs a student reads, and the points come from the hidden checks:
   the checks (the grader's own training among them) run while the kernel runs the
   notebook, and their time never counts against the kernel's cell timeout.
   At a student's first notebook it also starts the checks of the student's later
-  notebooks, from the files handed in, at a lower CPU priority: Problem 2's training
+  notebooks, from the files handed in: Problem 2's training
   then runs while the kernel still works through Problem 1. Those checks depend on
   nothing but the notebook's answer cells (:func:`flappy.notebook_loader.answer_cells`);
   when nbgrader reaches that notebook, its early checks are kept if the answer cells
@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import atexit
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -60,16 +59,16 @@ def _grade_id(cell) -> str | None:
     return meta.get("grade_id") if meta.get("grade") and cell.get("cell_type") == "code" else None
 
 
-# CPU priority of the checks: below the kernel, which is the longest chain of work in
-# a submission's grading; checks started early, for a later notebook, lower still.
-NICE_NOW, NICE_EARLY = 5, 15
-
 # Checks started early for a later notebook of the student being graded: (student, notebook) -> started.
 _EARLY: dict[tuple[str, str], dict] = {}
 
 
-def _start(nb, name: str, nice: int) -> dict:
-    """Start ``python -m autograder`` on a private, read-only copy of ``nb`` (its file name: ``name``)."""
+def _start(nb, name: str, early: bool) -> dict:
+    """Start ``python -m autograder`` on a private, read-only copy of ``nb`` (its file name: ``name``).
+
+    The checks run at the kernel's CPU priority, early or not: their time limits are wall
+    clock, and checks starved by a busy kernel would time out and cost a student points.
+    """
     folder = Path(tempfile.mkdtemp(prefix="hidden-checks-"))
     copy = folder / name
     nbformat.write(nb, str(copy))
@@ -77,16 +76,11 @@ def _start(nb, name: str, nice: int) -> dict:
     # Files, not pipes: checks started early may run long before anyone reads what they print.
     # They die with this nbgrader process (killed, say, with its Dask worker), not run on unread.
     guard = ["setpriv", "--pdeathsig", "KILL", "--"] if shutil.which("setpriv") else []
-    # The priority by `nice`, not a preexec_fn: this process has threads (zmq's, the kernel
-    # client's), and Python code between fork and exec can deadlock there, and Popen with it.
-    lower = ["nice", "-n", str(nice)] if shutil.which("nice") else []
     with open(folder / "out.txt", "w") as out, open(folder / "err.txt", "w") as err:
         process = subprocess.Popen(
-            [*lower, *guard, sys.executable, "-m", "autograder", str(copy), "--json"], cwd=folder, env=tool_env(),
+            [*guard, sys.executable, "-m", "autograder", str(copy), "--json"], cwd=folder, env=tool_env(),
             stdout=out, stderr=err, stdin=subprocess.DEVNULL)
-    if not lower:
-        os.setpriority(os.PRIO_PROCESS, process.pid, os.getpriority(os.PRIO_PROCESS, 0) + nice)
-    return {"process": process, "folder": str(folder), "notebook": str(copy), "answers": answer_cells(nb)}
+    return {"process": process, "folder": str(folder), "notebook": str(copy), "answers": answer_cells(nb), "early": early}
 
 
 def _discard(started: dict) -> None:
@@ -130,7 +124,7 @@ class StartHiddenChecks(Preprocessor):
             self.log.info("Answer cells of %s differ from the file handed in; starting its checks again", name)
             _discard(early)
             early = None
-        resources[_KEY] = early or _start(nb, name, NICE_NOW)
+        resources[_KEY] = early or _start(nb, name, early=False)
         self._start_the_others_early(student, resources["nbgrader"]["assignment"], name)
         return nb, resources
 
@@ -146,7 +140,7 @@ class StartHiddenChecks(Preprocessor):
             except Exception as error:  # nbgrader reports an unreadable notebook when it gets there
                 self.log.info("Not starting the checks of %s early: %s", other, error)
                 continue
-            _EARLY[(student, other)] = _start(nb, other, NICE_EARLY)
+            _EARLY[(student, other)] = _start(nb, other, early=True)
 
 
 class ScoreFromHiddenChecks(Preprocessor):

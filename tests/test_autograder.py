@@ -119,8 +119,21 @@ def test_catalogue_on_the_quick_tasks(submission, tmp_path):
     assert {g: r.points for g, r in results.items()} == {g: expected[g] for g in quick}, submission.note
 
 
+# Entries whose graded training is a policy of their own (the others behave as the reference
+# and share its training): about four minutes each on a slow 2-core machine. `make test`
+# runs four of them (velocity_sign and fixed_tau fail the hard course, sum_not_mean and
+# missing_clamp pass it); `make test-catalogue` runs the others.
+OWN_TRAINING_CATALOGUE_ONLY = {"rand_noise", "swapped_noise_and_data", "shared_noise", "noise_not_resampled",
+                               "rand_vs_randn_tau", "one_tau_per_batch", "loss_against_x1"}
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("submission", BUGS + CORRECT_VARIANTS, ids=lambda s: s.name)
+@pytest.mark.parametrize(
+    "submission",
+    [pytest.param(s, marks=pytest.mark.catalogue if s.name in OWN_TRAINING_CATALOGUE_ONLY else ())
+     for s in BUGS + CORRECT_VARIANTS],
+    ids=lambda s: s.name,
+)
 def test_catalogue_end_to_end(submission, tmp_path, run_tmp_path, monkeypatch):
     monkeypatch.setenv("AUTOGRADER_TRAIN_CACHE", str(run_tmp_path / "grader-training"))
     path = submission.write(tmp_path)
@@ -192,14 +205,14 @@ def test_a_students_later_notebook_is_checked_early_and_that_run_is_kept_only_fo
     from traitlets.config import Config
 
     from autograder import nbgrader_points
-    from autograder.nbgrader_points import _EARLY, _KEY, NICE_EARLY, NICE_NOW, StartHiddenChecks
+    from autograder.nbgrader_points import _EARLY, _KEY, StartHiddenChecks
     from autograder.repo import P1_NOTEBOOK, P2_NOTEBOOK, source_notebook
 
     started, discarded = [], []
 
-    def fake_start(nb, name, nice):
-        started.append((name, nice))
-        return {"answers": nbgrader_points.answer_cells(nb), "name": name, "nice": nice}
+    def fake_start(nb, name, early):
+        started.append((name, early))
+        return {"answers": nbgrader_points.answer_cells(nb), "name": name, "early": early}
 
     monkeypatch.setattr(nbgrader_points, "_start", fake_start)
     monkeypatch.setattr(nbgrader_points, "_discard", discarded.append)
@@ -220,8 +233,8 @@ def test_a_students_later_notebook_is_checked_early_and_that_run_is_kept_only_fo
     try:
         # ada: Problem 2's checks start with Problem 1's, lower, and are the ones kept for it.
         assert grade("ada", P1_NOTEBOOK)["name"] == P1_NOTEBOOK
-        assert started == [(P1_NOTEBOOK, NICE_NOW), (P2_NOTEBOOK, NICE_EARLY)]
-        assert grade("ada", P2_NOTEBOOK)["nice"] == NICE_EARLY
+        assert started == [(P1_NOTEBOOK, False), (P2_NOTEBOOK, True)]
+        assert grade("ada", P2_NOTEBOOK)["early"] is True
         assert len(started) == 2 and not discarded and not _EARLY
         # bo: nbgrader's copy of Problem 2 has other answer cells than the file: its checks start again.
         grade("bo", P1_NOTEBOOK)
@@ -229,12 +242,12 @@ def test_a_students_later_notebook_is_checked_early_and_that_run_is_kept_only_fo
         answer = next(c for c in changed.cells if c.metadata.get("nbgrader", {}).get("grade_id") == "fm_loss")
         answer.source += "\n# edited"
         assert grade("bo", P2_NOTEBOOK, changed) == {"answers": nbgrader_points.answer_cells(changed),
-                                                       "name": P2_NOTEBOOK, "nice": NICE_NOW}
-        assert [d["nice"] for d in discarded] == [NICE_EARLY]
+                                                       "name": P2_NOTEBOOK, "early": False}
+        assert [d["early"] for d in discarded] == [True]
         # A student whose later notebook nbgrader never reached: the early run goes when the next student starts.
         grade("ada", P1_NOTEBOOK)
         grade("bo", P1_NOTEBOOK)
-        assert [d["nice"] for d in discarded] == [NICE_EARLY, NICE_EARLY] and list(_EARLY) == [("bo", P2_NOTEBOOK)]
+        assert [d["early"] for d in discarded] == [True, True] and list(_EARLY) == [("bo", P2_NOTEBOOK)]
     finally:
         _EARLY.clear()
 

@@ -2,8 +2,8 @@
 
 import io
 import json
-import os
 import re
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -14,6 +14,8 @@ import pytest
 from autograder import student_bundle
 from autograder.repo import P1_NOTEBOOK, ROOT, SOURCE_DIR
 from autograder.student_bundle import ARCHIVE_NAME, BUNDLE_NAME, BundleError, find_leaks
+from flappy.demos import cache_path, prepare_demos
+from flappy.recipes import LESSON_DEMOS
 
 
 @pytest.fixture(scope="module")
@@ -181,6 +183,16 @@ def test_the_bundle_installs_in_a_fresh_environment_and_p1_runs_there(bundle, tm
     def run(*args, cwd=home):
         return subprocess.run([str(python), *args], cwd=cwd, env=env, capture_output=True, text=True)
 
+    # The data study's 1300 episodes: copies of the test run's sets (the grader's tests collect
+    # them too; the fingerprint is of the same code), not a second collection of minutes. One
+    # set is left for the student's run to collect into the bundle's own cache.
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    left = LESSON_DEMOS[0]
+    for spec, path in zip(LESSON_DEMOS, prepare_demos(LESSON_DEMOS, progress=False)):
+        if spec != left:
+            shutil.copyfile(path, cache / path.name)
+
     probe = run("-c", "import flappy, sys; print(flappy.__file__); import autograder")
     assert str(home / ".venv") in probe.stdout and "No module named 'autograder'" in probe.stderr
     settings = run("-c", "from nbgrader.apps.validateapp import ValidateApp\n"
@@ -212,4 +224,4 @@ def test_the_bundle_installs_in_a_fresh_environment_and_p1_runs_there(bundle, tm
     hard = float(text.split("BC on hard:")[1].split()[0])
     assert easy >= 900 and hard < 600, (easy, hard)
     assert sum("image/png" in o.get("data", {}) for o in outputs) >= 4, "the figures render"
-    assert os.path.isdir(tmp_path / "cache"), "demonstrations went to the bundle's own cache"
+    assert (cache / cache_path(*left).name).is_file(), "demonstrations went to the bundle's own cache"
