@@ -67,8 +67,9 @@ test-fast: $(STAMP) system-deps
 	$(RUN) $(BIN)/lint-imports
 	$(RUN) $(PYTEST) -m "not slow" -q
 
+# One line a test (-v): a CI log that ends early still names the tests that ran and failed.
 test-slow: $(STAMP) system-deps
-	$(RUN) $(PYTEST) -m "slow and not catalogue" -q --durations=12
+	$(RUN) $(PYTEST) -m "slow and not catalogue" -v --durations=12
 
 # Every entry of the bug catalogue graded end to end (about 30 minutes more on 2 cores):
 # after changing a check, a pass mark or the training the grader runs.
