@@ -12,9 +12,9 @@ makes the outputs a student reads, and the points come from the hidden checks:
   the checks (the grader's own training among them) run while the kernel runs the
   notebook, and their time never counts against the kernel's cell timeout.
   At a student's first notebook it also starts the checks of the student's later
-  notebooks, from the files handed in: Problem 2's training
-  then runs while the kernel still works through Problem 1. Those checks depend on
-  nothing but the notebook's answer cells (:func:`flappy.notebook_loader.answer_cells`);
+  notebooks, from the files handed in: Problem 2's training then runs while the kernel
+  still works through Problem 1. Those checks depend on nothing but the notebook's
+  answer cells (:func:`flappy.notebook_loader.answer_cells`);
   when nbgrader reaches that notebook, its early checks are kept if the answer cells
   nbgrader prepared are the same, and started again on nbgrader's copy if not.
   Before any of this, the demonstrations the notebooks collect are put into the
@@ -63,7 +63,7 @@ def _grade_id(cell) -> str | None:
 _EARLY: dict[tuple[str, str], dict] = {}
 
 
-def _start(nb, name: str, early: bool) -> dict:
+def _start(nb, name: str) -> dict:
     """Start ``python -m autograder`` on a private, read-only copy of ``nb`` (its file name: ``name``).
 
     The checks run at the kernel's CPU priority, early or not: their time limits are wall
@@ -80,7 +80,7 @@ def _start(nb, name: str, early: bool) -> dict:
         process = subprocess.Popen(
             [*guard, sys.executable, "-m", "autograder", str(copy), "--json"], cwd=folder, env=tool_env(),
             stdout=out, stderr=err, stdin=subprocess.DEVNULL)
-    return {"process": process, "folder": str(folder), "notebook": str(copy), "answers": answer_cells(nb), "early": early}
+    return {"process": process, "folder": str(folder), "notebook": str(copy), "answers": answer_cells(nb)}
 
 
 def _discard(started: dict) -> None:
@@ -124,7 +124,7 @@ class StartHiddenChecks(Preprocessor):
             self.log.info("Answer cells of %s differ from the file handed in; starting its checks again", name)
             _discard(early)
             early = None
-        resources[_KEY] = early or _start(nb, name, early=False)
+        resources[_KEY] = early or _start(nb, name)
         self._start_the_others_early(student, resources["nbgrader"]["assignment"], name)
         return nb, resources
 
@@ -140,7 +140,7 @@ class StartHiddenChecks(Preprocessor):
             except Exception as error:  # nbgrader reports an unreadable notebook when it gets there
                 self.log.info("Not starting the checks of %s early: %s", other, error)
                 continue
-            _EARLY[(student, other)] = _start(nb, other, early=True)
+            _EARLY[(student, other)] = _start(nb, other)
 
 
 class ScoreFromHiddenChecks(Preprocessor):

@@ -210,9 +210,10 @@ def test_a_students_later_notebook_is_checked_early_and_that_run_is_kept_only_fo
 
     started, discarded = [], []
 
-    def fake_start(nb, name, early):
-        started.append((name, early))
-        return {"answers": nbgrader_points.answer_cells(nb), "name": name, "early": early}
+    def fake_start(nb, name):
+        run = {"answers": nbgrader_points.answer_cells(nb), "name": name, "n": len(started)}  # n: which start
+        started.append(run)
+        return run
 
     monkeypatch.setattr(nbgrader_points, "_start", fake_start)
     monkeypatch.setattr(nbgrader_points, "_discard", discarded.append)
@@ -231,23 +232,25 @@ def test_a_students_later_notebook_is_checked_early_and_that_run_is_kept_only_fo
         return StartHiddenChecks(config=config).preprocess(nb, resources)[1][_KEY]
 
     try:
-        # ada: Problem 2's checks start with Problem 1's, lower, and are the ones kept for it.
-        assert grade("ada", P1_NOTEBOOK)["name"] == P1_NOTEBOOK
-        assert started == [(P1_NOTEBOOK, False), (P2_NOTEBOOK, True)]
-        assert grade("ada", P2_NOTEBOOK)["early"] is True
+        # ada: Problem 2's checks start with Problem 1's, and are the ones kept for it.
+        assert grade("ada", P1_NOTEBOOK) == started[0] and started[0]["name"] == P1_NOTEBOOK
+        assert [r["name"] for r in started] == [P1_NOTEBOOK, P2_NOTEBOOK] and _EARLY == {("ada", P2_NOTEBOOK): started[1]}
+        assert grade("ada", P2_NOTEBOOK) == started[1]
         assert len(started) == 2 and not discarded and not _EARLY
         # bo: nbgrader's copy of Problem 2 has other answer cells than the file: its checks start again.
         grade("bo", P1_NOTEBOOK)
+        bo_early = started[3]
         changed = nbformat.read(str(source_notebook(P2_NOTEBOOK)), as_version=4)
         answer = next(c for c in changed.cells if c.metadata.get("nbgrader", {}).get("grade_id") == "fm_loss")
         answer.source += "\n# edited"
         assert grade("bo", P2_NOTEBOOK, changed) == {"answers": nbgrader_points.answer_cells(changed),
-                                                       "name": P2_NOTEBOOK, "early": False}
-        assert [d["early"] for d in discarded] == [True]
+                                                       "name": P2_NOTEBOOK, "n": 4}
+        assert discarded == [bo_early]
         # A student whose later notebook nbgrader never reached: the early run goes when the next student starts.
         grade("ada", P1_NOTEBOOK)
+        ada_early = started[6]
         grade("bo", P1_NOTEBOOK)
-        assert [d["early"] for d in discarded] == [True, True] and list(_EARLY) == [("bo", P2_NOTEBOOK)]
+        assert discarded == [bo_early, ada_early] and _EARLY == {("bo", P2_NOTEBOOK): started[8]}
     finally:
         _EARLY.clear()
 
