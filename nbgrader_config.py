@@ -29,8 +29,11 @@ c.ClearSolutions.code_stub = {"python": "# YOUR CODE HERE\nraise NotImplementedE
 c.ClearSolutions.text_stub = "YOUR ANSWER HERE"
 c.ClearSolutions.enforce_metadata = True
 
-# Training cells take one to two minutes on a laptop CPU; the default of 30 s would kill them.
-c.Execute.timeout = 300
+# Training cells take one to four minutes on a laptop CPU, more on a busy grading machine; nbgrader's
+# default of 30 s would stop them. Under autograde the limit is a backstop that grades nothing: a cell
+# past it is interrupted (the kernel restarted if that does not end it) and the points still come from
+# the hidden checks, whose own limits are CPU time (autograder/tasks.py).
+c.Execute.timeout = 600
 c.Execute.interrupt_on_timeout = True
 c.Execute.allow_errors = True
 

@@ -101,9 +101,13 @@ def demo_notebook(kind: str, name: str, scratch: Path) -> Path:
 
 
 UNGRADED = "not graded: "  # how a note starts when the gradebook lacks this student's grades
+# The wall-clock backstop of one student's `nbgrader autograde`: far above what a correct hand-in takes
+# on a busy machine (every notebook's kernel, and checks whose limits are CPU time, autograder.tasks), so
+# that only a hand-in whose cells hang one after another meets it.
+AUTOGRADE_SECONDS = 3600
 
 
-def autograde(folder: Path, students: list[str], timeout: int = 1800,
+def autograde(folder: Path, students: list[str], timeout: int = AUTOGRADE_SECONDS,
               cell_timeout: int | None = None) -> dict[str, list[str]]:
     """``nbgrader autograde`` student by student; what went wrong for each, from the logs.
 

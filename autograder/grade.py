@@ -43,14 +43,6 @@ def _grader_env() -> dict:
     return tool_env(PYTHONWARNINGS="ignore", OMP_NUM_THREADS=threads, MKL_NUM_THREADS=threads)
 
 
-WORKER_MARGIN = 15  # seconds the harness keeps, after its worker's limit, to write the report
-
-
-def worker_seconds(task: Task) -> int:
-    """The wall-clock limit of the task's sandboxed worker: the task's, less the harness's margin."""
-    return max(int(task.timeout - WORKER_MARGIN), int(task.timeout * 0.75), 1)
-
-
 def grade_task(task: Task, notebook: Path) -> TaskResult:
     """Run the checks of ``task`` on ``notebook`` in a fresh process; never raises for bad student code."""
     require_sandbox()
@@ -61,14 +53,15 @@ def grade_task(task: Task, notebook: Path) -> TaskResult:
             sys.executable, "-m", "pytest", str(task.checks), "-q", "--assert=plain", "--no-header",
             "-p", "no:cacheprovider", "-p", "autograder.plugin", "--rootdir", str(CHECKS_DIR),
             "-c", str(CHECKS_DIR / "pytest.ini"), f"--notebook={notebook}", f"--report={report}",
-            f"--worker-seconds={worker_seconds(task)}",
+            f"--worker-cpu-seconds={task.cpu_seconds}", f"--worker-wall-seconds={task.wall_seconds}",
         ]
         try:
             done = subprocess.run(command, cwd=tmp, env=_grader_env(), capture_output=True, text=True,
-                                  timeout=task.timeout, stdin=subprocess.DEVNULL)
+                                  timeout=task.harness_seconds, stdin=subprocess.DEVNULL)
         except subprocess.TimeoutExpired:
             return TaskResult(task.grade_id, 0.0, task.points,
-                              [f"the checks did not finish within {task.timeout} s: does a loop of yours never end?"])
+                              [f"the checks did not finish within {task.harness_seconds} s: "
+                               "does your code wait for something that never comes?"])
         if not report.exists():
             tail = (done.stdout + done.stderr).strip().splitlines()[-3:]
             return TaskResult(task.grade_id, 0.0, task.points,

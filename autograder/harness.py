@@ -20,7 +20,9 @@ from __future__ import annotations
 
 import inspect
 import os
+import resource
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -37,6 +39,10 @@ CALLABLE_METHODS = frozenset({"forward", "interpolate", "sample"})
 WORKER_MEMORY = 6 * 1024**3  # address space: torch maps about 0.7 GB before any work, training a few more
 WORKER_PROCESSES = 64  # threads count too: torch's pools, numpy's
 SCRATCH_BYTES = 256 * 1024**2  # its scratch folder is this much memory, not the grading machine's disk
+# How a worker's end reads at the CPU limit (SIGXCPU; SIGKILL a second later for code that ignores it),
+# through the sandbox (which exits with 128 + the signal) or as a plain child (minus the signal).
+CPU_LIMIT_STATUSES = (128 + signal.SIGXCPU, -signal.SIGXCPU)
+KILLED_STATUSES = (128 + signal.SIGKILL, -signal.SIGKILL)
 
 
 def _is_data(value) -> bool:
@@ -91,8 +97,8 @@ class SandboxedWorker:
     torch) runs while the harness's does.
     """
 
-    def __init__(self, seconds: float, threads: int = 1):
-        self.seconds = seconds
+    def __init__(self, cpu_seconds: int, wall_seconds: float, threads: int = 1):
+        self.cpu_seconds, self.wall_seconds = cpu_seconds, wall_seconds
         self.endpoint = self.defs = None
         self._scratch = Path(tempfile.mkdtemp(prefix="worker-"))
         argv = [sys.executable, "-I", str(WORKER), "--threads", str(threads)]
@@ -100,15 +106,17 @@ class SandboxedWorker:
                "MPLBACKEND": "Agg"}
         self.sandboxed = not sandbox.unsandboxed()
         if self.sandboxed:
-            limits = sandbox.Limits(memory_bytes=WORKER_MEMORY, cpu_seconds=int(seconds) + 5, scratch_bytes=SCRATCH_BYTES,
+            limits = sandbox.Limits(memory_bytes=WORKER_MEMORY, cpu_seconds=cpu_seconds, scratch_bytes=SCRATCH_BYTES,
                                     processes=WORKER_PROCESSES, file_bytes=64 * 1024**2, output_bytes=64 * 1024,
-                                    wall_seconds=seconds)
+                                    wall_seconds=wall_seconds)
             self.process = sandbox.start(argv, scratch=self._scratch, read_only=[FLAPPY, WORKER, PROTOCOL],
                                          limits=limits, env=env)
         else:  # the instructor's explicit choice; every result says so (sandbox.UNSANDBOXED_NOTE)
             self.process = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                             stderr=subprocess.DEVNULL, cwd=self._scratch, env=tool_env(**env),
                                             start_new_session=True)
+            # The CPU limit is the one that decides (autograder.tasks), with or without the sandbox.
+            resource.prlimit(self.process.pid, resource.RLIMIT_CPU, (cpu_seconds, cpu_seconds + 1))
 
     def load(self, notebook: Path) -> "SandboxedWorker":
         """Send the notebook's text; the worker runs its answer cells, as the kernel runs them."""
@@ -127,11 +135,18 @@ class SandboxedWorker:
             self.process.kill()
             return f"the grader stopped talking to your code: it broke the grader's protocol ({message})"
         if getattr(self.process, "timed_out", False):
-            return (f"your code did not finish within the grader's {self.seconds:g} s for this task: "
-                    "does a loop of yours never end?")
+            return (f"your code did not finish within the grader's {self.wall_seconds:g} s for this task: "
+                    "does it wait for something that never comes?")
         if getattr(self.process, "output_exceeded", False):
             return "your code printed more than the grader keeps"
         status = self.process.returncode
+        if status in CPU_LIMIT_STATUSES:
+            return (f"your code used more than the grader's {self.cpu_seconds:g} s of CPU time for this task: "
+                    "does a loop of yours never end?")
+        if status in KILLED_STATUSES:
+            return (f"the process running your code was killed (exit status {status}): more than the grader's "
+                    f"{self.cpu_seconds:g} s of CPU time for this task, more memory than it allows, or a kill "
+                    "of its own")
         return (f"the process running your code ended early (exit status {status}: os._exit, exit(), "
                 "a crash, or more memory than the grader allows)")
 

@@ -79,7 +79,7 @@ PASSED_ENV = ("NBGRADER_EXECUTION", "MPLBACKEND", "OMP_NUM_THREADS", "MKL_NUM_TH
 # hidden checks use. The kernel shares the machine with the checks (and, on a grading machine, with other
 # submissions); torch's threads wait for each other at every operation, so two threads on a busy
 # core pair ran slower than one: on a slow 2-core machine, Problem 2's training cell ran past the
-# 300 s cell timeout with two threads and took 201 s with one.
+# then 300 s cell timeout with two threads and took 201 s with one.
 KERNEL_THREADS = {name: "1" for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS")}
 
 SOCKETS = ("shell_port", "iopub_port", "stdin_port", "control_port", "hb_port")

@@ -1,12 +1,14 @@
-"""nbgrader's Execute preprocessor, made to outlive a kernel that dies and to skip the studies.
+"""nbgrader's Execute preprocessor, made to outlive a kernel that dies or sticks, and to skip the studies.
 
 Stock nbgrader gives up on the whole submission when a cell kills its kernel
-(``os._exit``, ``exit()``, a segfault, running out of memory): nothing of it is
-graded. The hidden checks of this course read the notebook file in processes of
-their own, not the kernel's variables, so after a death the kernel can simply be
-restarted and the remaining cells run; every task is then graded on what the
-student wrote. The dead cell gets an error output that says what happened, and the
-log gets a warning, which ``autograder.classroom`` lists as needing attention.
+(``os._exit``, ``exit()``, a segfault, running out of memory), or runs past the cell
+timeout and does not stop within seconds of the interrupt (a cell that catches
+``KeyboardInterrupt``, or a grading machine so busy that the interrupt arrives late):
+nothing of it is graded. The hidden checks of this course read the notebook file in
+processes of their own, not the kernel's variables, so the kernel can simply be
+restarted and the remaining cells run; every task is then graded on what the student
+wrote. The cell gets an error output that says what happened, and the log gets a
+warning, which ``autograder.classroom`` lists as needing attention.
 
 The kernel's run under autograde grades nothing (the points come from the hidden
 checks, :mod:`autograder.nbgrader_points`): it makes the feedback. Its longest part
@@ -24,7 +26,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import nbformat
-from nbclient.exceptions import DeadKernelError
+from nbclient.exceptions import CellTimeoutError, DeadKernelError
 from nbclient.util import run_sync
 from nbformat import NotebookNode
 from nbgrader.coursedir import CourseDirectory
@@ -33,6 +35,9 @@ from traitlets import Dict, Int, List, Unicode
 
 KERNEL_DIED = ("the kernel died while running this cell (os._exit, exit(), a crash or too much memory); "
                "it was restarted without this cell's effects, and the remaining cells were run")
+
+KERNEL_STUCK = ("this cell ran past the per-cell time limit of {timeout} s and did not stop when interrupted; "
+                "the kernel was restarted without this cell's effects, and the remaining cells were run")
 
 NOT_RERUN = ("[not run again by the grader: this study grades nothing. Below are its outputs in the notebook "
              "as you handed it in.]\n")
@@ -69,11 +74,23 @@ class RestartingExecute(Execute):
         except DeadKernelError:
             self.log.warning("Kernel died in cell %d of %s; restarting the kernel and going on", index,
                              (resources or {}).get("unique_key", "the notebook"))
-            cell.outputs.append(NotebookNode(output_type="error", ename="DeadKernelError", evalue=KERNEL_DIED,
-                                             traceback=[f"DeadKernelError: {KERNEL_DIED}"]))
-            run_sync(self.km.restart_kernel)(now=True)
-            run_sync(self.kc.wait_for_ready)(timeout=self.startup_timeout)
-            return cell, self.resources
+            return self._restarted(cell, "DeadKernelError", KERNEL_DIED)
+        except CellTimeoutError:
+            # The interrupt did not end the cell in time (nbclient then gives up on the whole notebook):
+            # a cell that ignores KeyboardInterrupt, or a machine too busy to deliver it within
+            # iopub_timeout. Under autograde the kernel's run grades nothing, so it must not cost the
+            # submission its grade: a fresh kernel runs the remaining cells.
+            self.log.warning("Kernel stuck past the %s s timeout in cell %d of %s; restarting the kernel and "
+                             "going on", self.timeout, index, (resources or {}).get("unique_key", "the notebook"))
+            return self._restarted(cell, "CellTimeoutError", KERNEL_STUCK.format(timeout=self.timeout))
+
+    def _restarted(self, cell, ename: str, evalue: str):
+        """``cell`` with an error output saying what happened, after a restart of the kernel."""
+        cell.outputs.append(NotebookNode(output_type="error", ename=ename, evalue=evalue,
+                                         traceback=[f"{ename}: {evalue}"]))
+        run_sync(self.km.restart_kernel)(now=True)
+        run_sync(self.kc.wait_for_ready)(timeout=self.startup_timeout)
+        return cell, self.resources
 
     def _is_not_rerun(self, cell) -> bool:
         meta = cell.get("metadata", {}).get("nbgrader", {})

@@ -164,7 +164,7 @@ class ScoreFromHiddenChecks(Preprocessor):
 
     def _results(self, started) -> tuple[dict, str | None]:
         process = started["process"]
-        limit = sum(task.timeout for task in TASKS.values()) + 120
+        limit = sum(task.harness_seconds for task in TASKS.values()) + 120  # a backstop: each task has its own
         try:
             process.wait(timeout=limit)
         except subprocess.TimeoutExpired:

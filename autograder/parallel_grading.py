@@ -48,14 +48,15 @@ class Graded:
 
 
 def grade_student(student: str, handin: dict[str, bytes], db_url: str, cell_timeout: int | None = None,
-                  timeout: int = 1800, kit: str | None = None) -> Graded:
+                  timeout: int | None = None, kit: str | None = None) -> Graded:
     """Grade one student on this machine, into the gradebook at ``db_url``; runs as a Dask task.
 
     ``handin``: file name -> bytes of ``submitted/STUDENT/hw1/`` (notebooks, timestamp).
     """
-    from autograder.classroom import UNGRADED, nbgrader, notes_from
+    from autograder.classroom import AUTOGRADE_SECONDS, UNGRADED, nbgrader, notes_from
     from autograder.course import copy_course_files
 
+    timeout = timeout or AUTOGRADE_SECONDS
     start = time.perf_counter()
     kit_root = Path(kit) if kit else ROOT
     with tempfile.TemporaryDirectory(prefix=f"grade-{student}-") as tmp:

@@ -21,8 +21,10 @@ import pytest
 def pytest_addoption(parser):
     parser.addoption("--notebook", help="the notebook whose graded definitions are checked")
     parser.addoption("--report", help="where to write the JSON report")
-    parser.addoption("--worker-seconds", type=float, default=100.0,
-                     help="wall-clock limit of the sandboxed worker that runs the student's code")
+    parser.addoption("--worker-cpu-seconds", type=int, default=100,
+                     help="CPU time the sandboxed worker that runs the student's code may use")
+    parser.addoption("--worker-wall-seconds", type=int, default=360,
+                     help="wall-clock backstop of that worker, for code that sleeps or blocks")
 
 
 def pytest_configure(config):
@@ -31,7 +33,8 @@ def pytest_configure(config):
         from autograder.harness import SandboxedWorker
         from autograder.thresholds import GRADER_THREADS
 
-        config.stash[_WORKER] = SandboxedWorker(config.getoption("--worker-seconds"), GRADER_THREADS)
+        config.stash[_WORKER] = SandboxedWorker(config.getoption("--worker-cpu-seconds"),
+                                                   config.getoption("--worker-wall-seconds"), GRADER_THREADS)
     import torch
 
     from autograder.thresholds import GRADER_THREADS

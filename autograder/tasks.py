@@ -10,10 +10,20 @@ from flappy.homework import P2_NOTEBOOK as P2
 
 CHECKS_DIR = Path(__file__).resolve().parent / "checks"
 
+# How much busier than one process per core a grading machine may be before the wall-clock
+# backstop, and not the CPU limit, could end a correct submission's checks.
+WALL_PER_CPU = 3
+HARNESS_MARGIN = 60  # seconds the harness process has, past its worker's wall limit, to start, end and report
+
 
 @dataclass(frozen=True)
 class Task:
     """One autograded task: ``grade_id`` of its nbgrader test cell, and the module of checks that grades it.
+
+    ``cpu_seconds`` is the CPU time the student's code may use in the task's sandboxed
+    worker: its functions, and what the grader runs with them there (the training, the
+    policy's actions in the episodes); past it, the task scores zero with a message
+    saying so. ``wall_seconds`` is the backstop.
 
     The checks of ``test_fm_sample`` are in ``autograder/checks/fm_sample.py`` (grader
     code, run by the harness's pytest session, not a test of the kit).
@@ -22,7 +32,32 @@ class Task:
     grade_id: str
     notebook: str
     points: float
-    timeout: int = 120  # seconds for the whole task, in its own process
+    cpu_seconds: int = 120
+    wall_backstop: int | None = None
+
+    def __post_init__(self):
+        for name in ("cpu_seconds", "wall_backstop"):
+            value = getattr(self, name)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+                raise ValueError(f"Task.{name} must be a whole number of seconds, at least 1; got {value!r}")
+
+    @property
+    def wall_seconds(self) -> int:
+        """Real time the student's code may take in this task: a backstop, for code that sleeps or blocks.
+
+        The limit that decides is ``cpu_seconds``: CPU time is the same on an idle and on a
+        busy grading machine, wall time is not (a check that shares its core with the kernel
+        and other checks takes twice as long or more). So the wall limit leaves room for
+        WALL_PER_CPU times that CPU time, and no correct submission meets it.
+        """
+        if self.wall_backstop is not None:
+            return self.wall_backstop
+        return WALL_PER_CPU * self.cpu_seconds + 60
+
+    @property
+    def harness_seconds(self) -> int:
+        """The wall-clock backstop of the task's harness process: its worker's, plus the harness's margin."""
+        return self.wall_seconds + HARNESS_MARGIN
 
     @property
     def checks(self) -> Path:
@@ -34,11 +69,11 @@ TASKS = {
     for task in [
         Task("test_bc_policy", P1, 3),
         Task("test_bc_loss", P1, 2),
-        Task("test_bc_easy", P1, 2, timeout=300),
+        Task("test_bc_easy", P1, 2, cpu_seconds=300),
         Task("test_fm_interpolate", P2, 3),
         Task("test_fm_sample", P2, 4),
         Task("test_fm_loss", P2, 3),
-        Task("test_fm_hard", P2, 4, timeout=600),
+        Task("test_fm_hard", P2, 4, cpu_seconds=600),
     ]
 }
 

@@ -1,5 +1,6 @@
 """The grader: right points, reproducible, explained, and robust to bad submissions."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -55,17 +56,47 @@ def _write(tmp_path, name, cell, old, new):
     return Submission("custom", name, ((cell, old, new),)).write(tmp_path)
 
 
-def test_an_endless_loop_times_out_and_scores_zero(tmp_path, monkeypatch):
+def _with_limits(monkeypatch, grade_id, **limits):
+    task = TASKS[grade_id]
+    monkeypatch.setitem(TASKS, grade_id, dataclasses.replace(task, **limits))
+    return TASKS[grade_id]
+
+
+def test_an_endless_loop_runs_out_of_cpu_time_and_scores_zero(tmp_path, monkeypatch):
     from autograder import grade
 
     path = _write(tmp_path, P1, "bc_loss", "    return F.mse_loss(policy(states), actions)\n",
                   "    while True:\n        pass\n")
-    task = TASKS["test_bc_loss"]
-    monkeypatch.setitem(TASKS, "test_bc_loss", type(task)(task.grade_id, task.notebook, task.points, timeout=15))
-    result = grade.grade_task(TASKS["test_bc_loss"], path)
-    # The worker's 11 s limit ends the loop; on a machine so loaded that the harness itself needs
-    # more than the task's 15 s, the task's own limit does. Either way: zero, and the loop named.
-    assert result.points == 0 and "did not finish within" in result.messages[0], result.messages
+    result = grade.grade_task(_with_limits(monkeypatch, "test_bc_loss", cpu_seconds=10), path)
+    assert result.points == 0 and "more than the grader's 10 s of CPU time" in result.messages[0], result.messages
+
+
+def test_code_that_waits_is_not_cut_at_its_cpu_time_but_at_the_wall_backstop(tmp_path, monkeypatch):
+    """CPU time decides, not wall time (which a busy machine stretches): an answer that first waits
+    longer than the task's CPU time still gets its points; one that waits for ever meets the backstop."""
+    from autograder import grade
+
+    waits_once = ("    import time\n    if not hasattr(time, 'waited'):\n        time.waited = True\n"
+                  "        time.sleep(25)\n    return F.mse_loss(policy(states), actions)\n")
+    path = _write(tmp_path, P1, "bc_loss", "    return F.mse_loss(policy(states), actions)\n", waits_once)
+    result = grade.grade_task(_with_limits(monkeypatch, "test_bc_loss", cpu_seconds=20, wall_backstop=120), path)
+    assert (result.points, result.messages) == (TASKS["test_bc_loss"].points, []), result.messages
+
+    path = _write(tmp_path, P1, "bc_loss", "    return F.mse_loss(policy(states), actions)\n",
+                  "    import time\n    time.sleep(10**6)\n")
+    result = grade.grade_task(_with_limits(monkeypatch, "test_bc_loss", cpu_seconds=20, wall_backstop=25), path)
+    assert result.points == 0 and "did not finish within the grader's 25 s" in result.messages[0], result.messages
+
+
+def test_task_limits_are_whole_seconds_and_the_wall_backstop_leaves_room_for_a_busy_machine():
+    from autograder.tasks import WALL_PER_CPU, Task
+
+    for task in TASKS.values():
+        assert task.wall_seconds >= WALL_PER_CPU * task.cpu_seconds >= 2 * task.cpu_seconds
+        assert task.harness_seconds > task.wall_seconds
+    for bad in (0, -5, 1.5, True):
+        with pytest.raises(ValueError, match="cpu_seconds"):
+            Task("test_x", "x.ipynb", 1, cpu_seconds=bad)
 
 
 def test_code_that_kills_its_process_scores_zero_with_a_reason(tmp_path):

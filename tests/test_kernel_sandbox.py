@@ -155,6 +155,26 @@ def test_interrupt_and_restart_after_a_dead_kernel(course):
     assert not (folder / "kept.txt").exists()
 
 
+def test_a_cell_that_ignores_the_interrupt_costs_only_itself(course):
+    """nbclient gives up on the whole notebook when a timed-out cell does not stop at the interrupt."""
+    from autograder.nbgrader_execute import KERNEL_STUCK, RestartingExecute
+
+    folder = course / "autograded" / "eve" / "hw1"
+    nb = notebook(
+        "marker = 1; print('before')",
+        "import signal, time\nsignal.signal(signal.SIGINT, signal.SIG_IGN)\ntime.sleep(1000)",
+        "print('after', 'marker' in globals())",
+    )
+    config = Config()
+    config.RestartingExecute.kernel_manager_class = SandboxedKernelManager
+    config.RestartingExecute.timeout = 3
+    config.RestartingExecute.interrupt_on_timeout = True
+    RestartingExecute(config=config).preprocess(nb, {"metadata": {"path": str(folder)}, "unique_key": "eve/p1"})
+    assert text(nb.cells[0]) == "before\n"
+    assert any(o.get("evalue") == KERNEL_STUCK.format(timeout=3) for o in nb.cells[1].outputs), nb.cells[1].outputs
+    assert text(nb.cells[2]) == "after False\n"  # a fresh kernel ran it
+
+
 def test_the_course_config_sandboxes_the_autograde_kernel_only():
     config = Config()
     config.merge({})

@@ -198,7 +198,7 @@ def test_the_bundle_installs_in_a_fresh_environment_and_p1_runs_there(bundle, tm
     settings = run("-c", "from nbgrader.apps.validateapp import ValidateApp\n"
                          "app = ValidateApp(); app.load_config_file(); print(app.config.Execute.timeout)",
                    cwd=tmp_path)
-    assert settings.stdout.strip().splitlines()[-1] == "300", settings.stdout + settings.stderr
+    assert settings.stdout.strip().splitlines()[-1] == "600", settings.stdout + settings.stderr
     extensions = run("-m", "jupyter", "server", "extension", "list")
     listing = re.sub(r"\x1b\[[0-9;]*m", "", extensions.stdout + extensions.stderr)  # without its colours
     assert "nbgrader.server_extensions.formgrader disabled" in listing, listing
