@@ -66,8 +66,9 @@ _EARLY: dict[tuple[str, str], dict] = {}
 def _start(nb, name: str) -> dict:
     """Start ``python -m autograder`` on a private, read-only copy of ``nb`` (its file name: ``name``).
 
-    The checks run at the kernel's CPU priority, early or not: their time limits are wall
-    clock, and checks starved by a busy kernel would time out and cost a student points.
+    The checks run at the kernel's CPU priority, early or not. Their limits are CPU time
+    (:mod:`autograder.tasks`), so sharing the cores with a kernel slows them and costs no
+    points; the wall-clock backstops leave room for that.
     """
     folder = Path(tempfile.mkdtemp(prefix="hidden-checks-"))
     copy = folder / name
