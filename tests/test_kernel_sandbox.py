@@ -130,46 +130,50 @@ def test_the_kernel_runs_sandboxed_on_a_private_copy(course):
     assert not work.exists()
 
 
-def test_interrupt_and_restart_after_a_dead_kernel(course):
-    from autograder.nbgrader_execute import KERNEL_DIED, RestartingExecute
+def _execute_as_autograde(course: Path, *sources: str, cell_timeout: int = 3):
+    """A notebook of ``sources`` run as ``nbgrader autograde`` runs eve's: RestartingExecute, the sandboxed
+    kernel, but a cell timeout of a few seconds."""
+    from autograder.nbgrader_execute import RestartingExecute
 
+    nb = notebook(*sources)
     folder = course / "autograded" / "eve" / "hw1"
-    nb = notebook(
+    config = Config()
+    config.RestartingExecute.kernel_manager_class = SandboxedKernelManager  # as nbgrader_config.py sets it
+    config.RestartingExecute.timeout = cell_timeout
+    config.RestartingExecute.interrupt_on_timeout = True
+    RestartingExecute(config=config).preprocess(nb, {"metadata": {"path": str(folder)}, "unique_key": "eve/p1"})
+    return nb
+
+
+def test_interrupt_and_restart_after_a_dead_kernel(course):
+    from autograder.nbgrader_execute import KERNEL_DIED
+
+    nb = _execute_as_autograde(
+        course,
         "import time; time.sleep(1000)",
         "print('after the interrupt'); open('kept.txt', 'w').write('kept')",
         "import os; os._exit(1)",
         "import os; print('restarted', os.getuid(), open('kept.txt').read())",
     )
-    config = Config()
-    config.RestartingExecute.kernel_manager_class = SandboxedKernelManager  # as nbgrader_config.py sets it
-    config.RestartingExecute.timeout = 3
-    config.RestartingExecute.interrupt_on_timeout = True
-    execute = RestartingExecute(config=config)
-    execute.preprocess(nb, {"metadata": {"path": str(folder)}, "unique_key": "eve/p1"})
     # The interrupt reached the kernel: the sleep ended in KeyboardInterrupt, and the next cell ran.
     assert "KeyboardInterrupt" in errors(nb.cells[0]), nb.cells[0].outputs
     assert text(nb.cells[1]) == "after the interrupt\n"
     assert any(o.get("evalue") == KERNEL_DIED for o in nb.cells[2].outputs)
     # The new kernel is sandboxed too, on the same private copy.
     assert text(nb.cells[3]) == "restarted 65534 kept\n"
-    assert not (folder / "kept.txt").exists()
+    assert not (course / "autograded" / "eve" / "hw1" / "kept.txt").exists()
 
 
 def test_a_cell_that_ignores_the_interrupt_costs_only_itself(course):
     """nbclient gives up on the whole notebook when a timed-out cell does not stop at the interrupt."""
-    from autograder.nbgrader_execute import KERNEL_STUCK, RestartingExecute
+    from autograder.nbgrader_execute import KERNEL_STUCK
 
-    folder = course / "autograded" / "eve" / "hw1"
-    nb = notebook(
+    nb = _execute_as_autograde(
+        course,
         "marker = 1; print('before')",
         "import signal, time\nsignal.signal(signal.SIGINT, signal.SIG_IGN)\ntime.sleep(1000)",
         "print('after', 'marker' in globals())",
     )
-    config = Config()
-    config.RestartingExecute.kernel_manager_class = SandboxedKernelManager
-    config.RestartingExecute.timeout = 3
-    config.RestartingExecute.interrupt_on_timeout = True
-    RestartingExecute(config=config).preprocess(nb, {"metadata": {"path": str(folder)}, "unique_key": "eve/p1"})
     assert text(nb.cells[0]) == "before\n"
     assert any(o.get("evalue") == KERNEL_STUCK.format(timeout=3) for o in nb.cells[1].outputs), nb.cells[1].outputs
     assert text(nb.cells[2]) == "after False\n"  # a fresh kernel ran it
