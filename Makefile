@@ -71,7 +71,7 @@ test-fast: $(STAMP) system-deps
 test-slow: $(STAMP) system-deps
 	$(RUN) $(PYTEST) -m "slow and not catalogue" -v --durations=12
 
-# The seven catalogue entries make test leaves out, end to end (about four minutes each on a
+# The nine catalogue entries make test leaves out, end to end (four to five minutes each on a
 # slow 2-core machine, two at a time):
 # after changing a check, a pass mark or the training the grader runs.
 test-catalogue: $(STAMP) system-deps

@@ -151,11 +151,12 @@ def test_catalogue_on_the_quick_tasks(submission, tmp_path):
 
 
 # Entries whose graded training is a policy of their own (the others behave as the reference
-# and share its training): about four minutes each on a slow 2-core machine. `make test`
-# runs four of them (velocity_sign and fixed_tau fail the hard course, sum_not_mean and
-# missing_clamp pass it); `make test-catalogue` runs the others.
+# and share its training): four to five minutes each on a slow 2-core machine. `make test`
+# runs two of them (velocity_sign fails the hard course, sum_not_mean passes it); `make
+# test-catalogue` runs the others.
 OWN_TRAINING_CATALOGUE_ONLY = {"rand_noise", "swapped_noise_and_data", "shared_noise", "noise_not_resampled",
-                               "rand_vs_randn_tau", "one_tau_per_batch", "loss_against_x1"}
+                               "rand_vs_randn_tau", "one_tau_per_batch", "loss_against_x1", "fixed_tau",
+                               "missing_clamp"}
 
 
 @pytest.mark.slow
