@@ -116,7 +116,10 @@ class SandboxedWorker:
                                             stderr=subprocess.DEVNULL, cwd=self._scratch, env=tool_env(**env),
                                             start_new_session=True)
             # The CPU limit is the one that decides (autograder.tasks), with or without the sandbox.
-            resource.prlimit(self.process.pid, resource.RLIMIT_CPU, (cpu_seconds, cpu_seconds + 1))
+            try:
+                resource.prlimit(self.process.pid, resource.RLIMIT_CPU, (cpu_seconds, cpu_seconds + 1))
+            except ProcessLookupError:
+                pass  # it ended already: load() reports how
 
     def load(self, notebook: Path) -> "SandboxedWorker":
         """Send the notebook's text; the worker runs its answer cells, as the kernel runs them."""

@@ -62,8 +62,12 @@ def _with_limits(monkeypatch, grade_id, **limits):
     return TASKS[grade_id]
 
 
-def test_an_endless_loop_runs_out_of_cpu_time_and_scores_zero(tmp_path, monkeypatch):
-    from autograder import grade
+@pytest.mark.parametrize("sandboxed", [True, False], ids=["sandboxed", "unsandboxed"])
+def test_an_endless_loop_runs_out_of_cpu_time_and_scores_zero(sandboxed, tmp_path, monkeypatch):
+    from autograder import grade, sandbox
+
+    if not sandboxed:  # the instructor's flag: the worker is a plain process, with the same CPU limit
+        monkeypatch.setenv(sandbox.UNSANDBOXED, "1")
 
     path = _write(tmp_path, P1, "bc_loss", "    return F.mse_loss(policy(states), actions)\n",
                   "    while True:\n        pass\n")
