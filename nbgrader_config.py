@@ -60,11 +60,18 @@ from autograder import kernel_sandbox  # noqa: E402
 
 c.RestartingExecute.kernel_manager_class = kernel_sandbox.SandboxedKernelManager
 
-# Under autograde the kernel's run only makes the feedback. The studies at the end of each notebook
-# (STUDIES in autograder/nbgrader_execute.py: more demonstrations, other experts, other step counts)
-# grade nothing and take close to half of its time, so they are not run again: the feedback shows
-# their outputs as handed in, under a line saying so. To run them again as well:
-# c.RestartingExecute.not_rerun = {}
+# What the kernel runs again under autograde. Its run grades nothing (the points come from the hidden
+# checks) and only makes the feedback, yet it re-runs every training, evaluation and figure: more than
+# twice the checks' own CPU time. So by default nothing runs again:
+#   "none"             no kernel: the feedback is the notebook as handed in, every graded cell showing the
+#                      grader's points and messages (for the end-to-end tasks, what the grader measured with
+#                      the student's code), under a first cell saying the other outputs are the student's run
+#   "all_but_studies"  every cell but the studies at the end of each notebook (STUDIES in
+#                      autograder/nbgrader_execute.py), which keep their outputs as handed in
+#   "all"              every cell
+# A course that wants fresh outputs in the feedback, or to see a hand-in's cells run under the grader's
+# limits, picks one of the other two; the grades are the same in all three.
+c.RestartingExecute.rerun = "none"
 if kernel_sandbox.is_autograde_command():
     kernel_sandbox.refuse_autograde_without_sandbox()
 

@@ -33,6 +33,7 @@ from pathlib import Path
 
 from autograder.bugs import ALL
 from autograder.course import make_course_folder
+from autograder.nbgrader_execute import RERUN_SETTINGS
 from autograder.repo import ASSIGNMENT, NOTEBOOKS, RELEASE_DIR, ROOT, SOURCE_DIR, tool_env
 from autograder.repo import P1_NOTEBOOK as P1
 from autograder.repo import P2_NOTEBOOK as P2
@@ -107,14 +108,26 @@ UNGRADED = "not graded: "  # how a note starts when the gradebook lacks this stu
 AUTOGRADE_SECONDS = 3600
 
 
+def autograde_options(cell_timeout: int | None = None, rerun: str | None = None) -> list[str]:
+    """nbgrader options that override ``nbgrader_config.py`` for one autograde run.
+
+    ``cell_timeout``: ``Execute.timeout`` (seconds per cell); ``rerun``: what the kernel
+    runs again, ``RestartingExecute.rerun`` (see :mod:`autograder.nbgrader_execute`).
+    """
+    if rerun is not None and rerun not in RERUN_SETTINGS:
+        raise ValueError(f"rerun must be one of {', '.join(RERUN_SETTINGS)}; got {rerun!r}")
+    return ([f"--Execute.timeout={cell_timeout}"] if cell_timeout else []) + (
+        [f"--RestartingExecute.rerun={rerun}"] if rerun else [])
+
+
 def autograde(folder: Path, students: list[str], timeout: int = AUTOGRADE_SECONDS,
-              cell_timeout: int | None = None) -> dict[str, list[str]]:
+              cell_timeout: int | None = None, rerun: str | None = None) -> dict[str, list[str]]:
     """``nbgrader autograde`` student by student; what went wrong for each, from the logs.
 
-    ``cell_timeout`` overrides ``Execute.timeout`` of ``nbgrader_config.py`` (seconds per cell).
+    ``cell_timeout`` and ``rerun`` override ``nbgrader_config.py`` (:func:`autograde_options`).
     """
     attention: dict[str, list[str]] = {}
-    extra = [f"--Execute.timeout={cell_timeout}"] if cell_timeout else []
+    extra = autograde_options(cell_timeout, rerun)
     for student in students:
         try:
             done = nbgrader(folder, "autograde", ASSIGNMENT, "--student", student, "--force", *extra,
@@ -166,14 +179,14 @@ def export_grades(folder: Path | None, db_url: str | None = None,
 
 
 def run_class(folder: Path, students: dict[str, dict[str, str]], feedback: bool = True,
-              cell_timeout: int | None = None) -> list[StudentReport]:
+              cell_timeout: int | None = None, rerun: str | None = None) -> list[StudentReport]:
     """The whole round: course, hand-ins, autograde, feedback, export. Returns a report per student."""
     folder = folder.resolve()
     make_course(folder)
     scratch = folder / "scratch"
     for student, kinds in students.items():
         hand_in(folder, student, {name: demo_notebook(kind, name, scratch) for name, kind in kinds.items()})
-    attention = autograde(folder, list(students), cell_timeout=cell_timeout)
+    attention = autograde(folder, list(students), cell_timeout=cell_timeout, rerun=rerun)
     if feedback:
         done = nbgrader(folder, "generate_feedback", ASSIGNMENT, "--force")
         if done.returncode != 0:
@@ -197,7 +210,8 @@ class GradebookUnreachable(RuntimeError):
 
 
 def run_class_parallel(folder: Path, students: dict[str, dict[str, str]], db_url: str, client,
-                       cell_timeout: int | None = None, progress: bool = True) -> list[StudentReport]:
+                       cell_timeout: int | None = None, progress: bool = True,
+                       rerun: str | None = None) -> list[StudentReport]:
     """The whole round with one Dask task per student (see :mod:`autograder.parallel_grading`)."""
     from autograder.parallel_grading import grade_class, handin_files
 
@@ -210,7 +224,7 @@ def run_class_parallel(folder: Path, students: dict[str, dict[str, str]], db_url
     for student, kinds in students.items():
         hand_in(folder, student, {name: demo_notebook(kind, name, scratch) for name, kind in kinds.items()}, db_url)
     graded = grade_class(folder, {s: handin_files(folder, s) for s in students}, db_url, client,
-                         cell_timeout=cell_timeout, progress=progress)
+                         cell_timeout=cell_timeout, progress=progress, rerun=rerun)
     for student, result in graded.items():
         log = folder / "logs" / f"{student}.log"
         log.parent.mkdir(exist_ok=True)
@@ -260,6 +274,8 @@ def main(argv=None) -> int:
     parser.add_argument("--json", action="store_true", help="end with the grades as one line of JSON")
     parser.add_argument("--cell-timeout", type=int, default=None,
                         help="seconds a notebook cell may run (default: Execute.timeout of nbgrader_config.py)")
+    parser.add_argument("--rerun", choices=RERUN_SETTINGS, default=None,
+                        help="what the kernel runs again (default: RestartingExecute.rerun of nbgrader_config.py)")
     engine = parser.add_mutually_exclusive_group()
     engine.add_argument("--workers", type=int, help="grade in parallel on a local Dask cluster of N workers")
     engine.add_argument("--scheduler", help="grade in parallel on the Dask cluster at this address")
@@ -286,7 +302,7 @@ def main(argv=None) -> int:
             print(f"error: {error}", file=sys.stderr)
             return 4
     else:
-        reports = run_class(args.folder, chosen, cell_timeout=args.cell_timeout)
+        reports = run_class(args.folder, chosen, cell_timeout=args.cell_timeout, rerun=args.rerun)
     print_table(reports)
     if args.json:
         print(json.dumps({r.name: {"scores": r.scores, "attention": r.attention} for r in reports}))
@@ -311,7 +327,8 @@ def _run_parallel(args, chosen: dict) -> list[StudentReport]:
     try:
         cluster = start_local_cluster(args.workers) if args.workers else None
         with Client(cluster or args.scheduler) as client:
-            reports = run_class_parallel(args.folder, chosen, db_url, client, cell_timeout=args.cell_timeout)
+            reports = run_class_parallel(args.folder, chosen, db_url, client, cell_timeout=args.cell_timeout,
+                                         rerun=args.rerun)
         if cluster is not None:
             cluster.close()
         if server is not None:  # the private server goes at the end: its grades stay, exported

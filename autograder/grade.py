@@ -69,7 +69,8 @@ def grade_task(task: Task, notebook: Path) -> TaskResult:
                                f"exit status {done.returncode}). Last lines: " + " | ".join(tail)])
         checks = json.loads(report.read_text())
     points = round(sum(c["points"] for c in checks), 6)
-    messages = list(dict.fromkeys(c["message"] for c in checks if c["message"]))
+    messages = list(dict.fromkeys([c["message"] for c in checks if c["message"]] +
+                                  [line for c in checks for line in c.get("measured", [])]))
     if not checks:
         messages.append("no check could run")
     if sandbox.unsandboxed():

@@ -45,6 +45,7 @@ from nbgrader.coursedir import CourseDirectory
 from traitlets import Bool
 
 from autograder.kernel_sandbox import note_if_unsandboxed
+from autograder.nbgrader_execute import kernel_rerun
 from autograder.repo import tool_env
 from autograder.tasks import TASKS, tasks_of
 from flappy.demos import cache_path, prepare_demos
@@ -115,9 +116,12 @@ class StartHiddenChecks(Preprocessor):
         for key in [key for key in _EARLY if key[0] != student]:
             _discard(_EARLY.pop(key))
         try:
-            if not all(cache_path(*spec).exists() for spec in LESSON_DEMOS):
-                self.log.info("Collecting the notebooks' demonstrations into the grader's cache (once per machine)")
-            prepare_demos(LESSON_DEMOS, progress=False)
+            # Only a kernel reads them all; without one the checks collect (and cache) the few they use.
+            if kernel_rerun(self.config) != "none":
+                if not all(cache_path(*spec).exists() for spec in LESSON_DEMOS):
+                    self.log.info("Collecting the notebooks' demonstrations into the grader's cache (once per "
+                                  "machine)")
+                prepare_demos(LESSON_DEMOS, progress=False)
         except OSError as error:  # the kernel then collects what it needs itself: slower, not wrong
             self.log.warning("Could not put the notebooks' demonstrations in the grader's cache: %s", error)
         early = _EARLY.pop((student, name), None)

@@ -48,12 +48,12 @@ class Graded:
 
 
 def grade_student(student: str, handin: dict[str, bytes], db_url: str, cell_timeout: int | None = None,
-                  timeout: int | None = None, kit: str | None = None) -> Graded:
+                  timeout: int | None = None, kit: str | None = None, rerun: str | None = None) -> Graded:
     """Grade one student on this machine, into the gradebook at ``db_url``; runs as a Dask task.
 
     ``handin``: file name -> bytes of ``submitted/STUDENT/hw1/`` (notebooks, timestamp).
     """
-    from autograder.classroom import AUTOGRADE_SECONDS, UNGRADED, nbgrader, notes_from
+    from autograder.classroom import AUTOGRADE_SECONDS, UNGRADED, autograde_options, nbgrader, notes_from
     from autograder.course import copy_course_files
 
     timeout = timeout or AUTOGRADE_SECONDS
@@ -68,7 +68,7 @@ def grade_student(student: str, handin: dict[str, bytes], db_url: str, cell_time
             if Path(name).name != name:
                 raise ValueError(f"a hand-in file name must be a plain name, got {name!r}")
             (submitted / name).write_bytes(data)
-        extra = [f"--Execute.timeout={cell_timeout}"] if cell_timeout else []
+        extra = autograde_options(cell_timeout, rerun)
         try:
             done = nbgrader(course, "autograde", ASSIGNMENT, "--student", student, "--force", "--db", db_url, *extra,
                             timeout=timeout, die_with_caller=True)
@@ -126,7 +126,8 @@ def start_local_cluster(workers: int):
 
 
 def grade_class(folder: Path, handins: dict[str, dict[str, bytes]], db_url: str, client,
-                cell_timeout: int | None = None, progress: bool = True) -> dict[str, Graded]:
+                cell_timeout: int | None = None, progress: bool = True,
+                rerun: str | None = None) -> dict[str, Graded]:
     """Grade every student of ``handins`` on the cluster of ``client``; ``{student: Graded}``, in any order done.
 
     A task that fails (its worker lost twice, or an error in the grading itself)
@@ -140,7 +141,7 @@ def grade_class(folder: Path, handins: dict[str, dict[str, bytes]], db_url: str,
     if not db_url.startswith("postgresql"):
         raise ValueError(f"parallel grading needs a gradebook several graders can write at once (PostgreSQL), "
                          f"not {db_url.split(':', 1)[0]}: pass --db-url postgresql://... or --postgres")
-    futures = {client.submit(grade_student, student, files, db_url, cell_timeout, key=f"grade-{student}",
+    futures = {client.submit(grade_student, student, files, db_url, cell_timeout, rerun=rerun, key=f"grade-{student}",
                              pure=False): student for student, files in handins.items()}
     results: dict[str, Graded] = {}
     with progress_bar(len(futures), "students graded", enabled=progress) as bar:

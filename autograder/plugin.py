@@ -102,6 +102,8 @@ class Scores:
                      "points": points if report.passed else 0.0, "message": None}
             if report.failed and call.excinfo is not None:
                 entry["message"] = student_message(call.excinfo)
+            # What a check measured with the student's code (record_property("measured", ...)), pass or fail.
+            entry["measured"] = [str(value) for name, value in report.user_properties if name == "measured"]
             self.results.append(entry)
 
     def pytest_sessionfinish(self, session, exitstatus):

@@ -1,23 +1,109 @@
-"""Train the graded flow-matching policy, optionally reusing an earlier identical training.
+"""The end-to-end tasks' trainings and episodes, optionally reused across a run of many gradings.
 
-Training depends only on the student's ``interpolate`` and ``flow_matching_loss`` (and
-the seed and budget). A grader run over many variants, such as the bug catalogue, may
-set ``AUTOGRADER_TRAIN_CACHE`` to a folder: variants whose two functions give the same
-numbers on a fixed probe (same random draws, same values to 1e-4) share one training.
-Real grading leaves it unset, and every submission trains afresh.
+A grader run over many hand-ins of known code, such as the kit's tests and the bug
+catalogue, may set ``AUTOGRADER_TRAIN_CACHE`` to a folder. Then each distinct piece of
+work is done once per folder, and every later grading that needs it reads it back:
+
+* an **outcome** (the training's losses and the evaluation's episodes) is keyed by the
+  exact text of the notebook's answer cells, the task, its budget and seed, and the
+  grader's code: the same code, graded again, gives the same numbers (one torch
+  thread, fixed seeds), so reading them back changes no grade;
+* a **flow-matching training** is also keyed by what the student's ``interpolate`` and
+  ``flow_matching_loss`` compute on a fixed probe (same random draws, same values to
+  1e-4), so variants of other styles that train alike share one training; each one's
+  own ``sample`` still flies the episodes.
+
+Two graders that need the same entry at once wait for each other (a lock file beside
+it) instead of doing the work twice. Real grading leaves the variable unset, and
+every submission trains and flies afresh.
 """
 
 from __future__ import annotations
 
+import fcntl
+import hashlib
+import json
 import os
+from contextlib import contextmanager
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from flappy.files import atomic_open
 
+CACHE_VARIABLE = "AUTOGRADER_TRAIN_CACHE"
+_KIT = Path(__file__).resolve().parent.parent
+# The code an outcome depends on besides the student's: the library, the checks and the grader's side.
+_OUTCOME_CODE = ("flappy/*.py", "autograder/checks/*.py", "autograder/harness.py", "autograder/worker.py",
+                 "autograder/protocol.py", "autograder/thresholds.py", "autograder/training_cache.py")
 
-def _behaviour_key(defs, config, seed: int) -> str:
+
+def _folder() -> Path | None:
+    folder = os.environ.get(CACHE_VARIABLE)
+    return Path(folder) if folder else None
+
+
+@contextmanager
+def _locked(path: Path):
+    """Hold an exclusive lock on ``path``'s lock file (released when the process dies, too)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path.with_name(path.name + ".lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def _kit_digest() -> str:
+    digest = hashlib.sha256()
+    for pattern in _OUTCOME_CODE:
+        for path in sorted(_KIT.glob(pattern)):
+            digest.update(path.relative_to(_KIT).as_posix().encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()
+
+
+def outcome_key(notebook_text: str, task: str, config, seed: int) -> str:
+    """Key of an end-to-end outcome: the answer cells' text, the task, its budget and seed, the grader's code."""
+    from flappy.demos import _fingerprint
+    from flappy.notebook_loader import answer_cells
+
+    cells = answer_cells(json.loads(notebook_text))
+    salt = json.dumps([cells, task, repr(config), seed, _fingerprint(), _kit_digest()])
+    return hashlib.sha256(salt.encode()).hexdigest()[:24]
+
+
+def episodes_once(notebook: Path, task: str, config, seed: int, fly):
+    """``(EvalResult, losses)`` of ``fly() -> (EvalResult, TrainResult)``, read back where this code already flew.
+
+    ``notebook``: the hand-in being graded; without ``AUTOGRADER_TRAIN_CACHE`` this is ``fly()``.
+    """
+    from flappy.rollout import EvalResult
+
+    folder = _folder()
+    if folder is None:
+        result, run = fly()
+        return result, run.losses
+    path = folder / f"outcome-{task}-{outcome_key(Path(notebook).read_text(encoding='utf-8'), task, config, seed)}.json"
+    with _locked(path):
+        if path.exists():
+            saved = json.loads(path.read_text())
+            result = EvalResult(saved["mode"], saved["seed"], np.asarray(saved["lengths"]), saved["crashes"],
+                                None if saved["pipes_passed"] is None else np.asarray(saved["pipes_passed"]),
+                                saved["crash_pipe_kinds"])
+            return result, saved["losses"]
+        result, run = fly()
+        saved = {"mode": result.mode, "seed": result.seed, "lengths": np.asarray(result.lengths).tolist(),
+                 "crashes": list(result.crashes), "crash_pipe_kinds": list(result.crash_pipe_kinds),
+                 "pipes_passed": None if result.pipes_passed is None else np.asarray(result.pipes_passed).tolist(),
+                 "losses": [float(loss) for loss in run.losses]}
+        with atomic_open(path, "w") as handle:
+            json.dump(saved, handle)
+        return result, saved["losses"]
+
+
+def flow_behaviour_key(defs, config, seed: int) -> str:
     """Hash of what interpolate and the loss compute on a fixed probe, the budget and the kit's code."""
     from flappy.demos import _fingerprint
     from flappy.files import source_digest
@@ -49,13 +135,16 @@ def trained_flow_policy(worker, config, seed: int):
     from autograder.harness import trained_policy
     from flappy.training import TrainResult
 
-    folder = os.environ.get("AUTOGRADER_TRAIN_CACHE")
-    path = Path(folder) / f"fm-{_behaviour_key(worker.defs, config, seed)}.pt" if folder else None
-    if path is not None and path.exists():
-        saved = torch.load(path, weights_only=True)
-        return worker.flow_policy(seed, saved["model"]), TrainResult(losses=saved["losses"], seconds=0.0)
-    actor, run, weights = trained_policy(worker, "flow", "hard", seed, config, keep_weights=path is not None)
-    if path is not None:
+    folder = _folder()
+    if folder is None:
+        actor, run, _ = trained_policy(worker, "flow", "hard", seed, config)
+        return actor, run
+    path = folder / f"fm-{flow_behaviour_key(worker.defs, config, seed)}.pt"
+    with _locked(path):
+        if path.exists():
+            saved = torch.load(path, weights_only=True)
+            return worker.flow_policy(seed, saved["model"]), TrainResult(losses=saved["losses"], seconds=0.0)
+        actor, run, weights = trained_policy(worker, "flow", "hard", seed, config, keep_weights=True)
         with atomic_open(path, "wb") as handle:
             torch.save({"model": weights, "losses": run.losses}, handle)
-    return actor, run
+        return actor, run

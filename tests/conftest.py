@@ -24,8 +24,17 @@ def run_tmp_path(tmp_path_factory):
 
 @pytest.fixture(autouse=True)
 def _private_cache(tmp_path_factory, monkeypatch):
-    """Demonstrations go to a cache folder of the test run, never the user's."""
-    monkeypatch.setenv("FLAPPY_CACHE_DIR", str(shared_tmp(tmp_path_factory) / "flappy-cache"))
+    """Demonstrations go to a cache folder of the test run, never the user's; so do the grader's trainings.
+
+    The tests grade the same code many times (the reference in most of them): with
+    ``AUTOGRADER_TRAIN_CACHE`` each distinct training and evaluation runs once per run of
+    the tests, whichever test needs it first (autograder/training_cache.py, whose keys
+    tests/test_rerun_and_cache.py holds apart). Every nbgrader, Dask worker and grader
+    process a test starts inherits both.
+    """
+    shared = shared_tmp(tmp_path_factory)
+    monkeypatch.setenv("FLAPPY_CACHE_DIR", str(shared / "flappy-cache"))
+    monkeypatch.setenv("AUTOGRADER_TRAIN_CACHE", str(shared / "grader-training"))
 
 
 def constant_chunk(column_fn):

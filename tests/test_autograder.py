@@ -170,8 +170,7 @@ OWN_TRAINING_CATALOGUE_ONLY = {"rand_noise", "swapped_noise_and_data", "shared_n
      for s in BUGS + CORRECT_VARIANTS],
     ids=lambda s: s.name,
 )
-def test_catalogue_end_to_end(submission, tmp_path, run_tmp_path, monkeypatch):
-    monkeypatch.setenv("AUTOGRADER_TRAIN_CACHE", str(run_tmp_path / "grader-training"))
+def test_catalogue_end_to_end(submission, tmp_path):
     path = submission.write(tmp_path)
     slow = [t.grade_id for t in tasks_of(submission.notebook) if t.grade_id not in QUICK]
     results = grade_notebook(path, slow)

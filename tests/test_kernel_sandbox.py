@@ -299,14 +299,14 @@ def test_an_attacking_hand_in_gets_its_points_and_touches_nothing(tmp_path, monk
     eve, n_attacks = _attacking_p1(tmp_path / "handins", course)
     hand_in(course, "ada", {P1: RELEASE_DIR / P1})  # a blank: cheap to grade
     hand_in(course, "eve", {P1: eve})
-    assert autograde(course, ["ada"])["ada"] == []
+    assert autograde(course, ["ada"], rerun="all_but_studies")["ada"] == []
     ada_grades = export_grades(course)["ada"]
     guarded = [course / "source", course / "submitted" / "ada", course / "autograded" / "ada",
                course / "submitted" / "eve"]
     before = {str(folder): digest(folder) for folder in guarded}
     check_module = CHECK_MODULE.read_bytes()
 
-    notes = autograde(course, ["eve"])["eve"]
+    notes = autograde(course, ["eve"], rerun="all_but_studies")["eve"]
 
     assert not any(note.startswith(UNGRADED) for note in notes), notes
     p1 = [g for g, t in TASKS.items() if t.notebook == P1]

@@ -122,7 +122,7 @@ def test_a_hanging_cell_and_a_dead_kernel_cost_only_their_own_cells(tmp_path):
     original = classroom.demo_notebook
     classroom.demo_notebook = lambda kind, name, scratch: vic if kind == "vic" else original(kind, name, scratch)
     try:
-        (report,) = run_class(tmp_path / "course", {"vic": {P1: "vic"}}, cell_timeout=20)
+        (report,) = run_class(tmp_path / "course", {"vic": {P1: "vic"}}, cell_timeout=20, rerun="all_but_studies")
     finally:
         classroom.demo_notebook = original
     p1_tasks = {g: float(t.points) for g, t in TASKS.items() if t.notebook == P1}
@@ -164,7 +164,7 @@ def test_points_come_from_the_grader_whatever_the_kernel_does_to_the_graded_cell
     original = classroom.demo_notebook
     classroom.demo_notebook = lambda kind, name, scratch: mal if kind == "mal" else original(kind, name, scratch)
     try:
-        (report,) = run_class(tmp_path / "course", {"mal": {P1: "mal"}})
+        (report,) = run_class(tmp_path / "course", {"mal": {P1: "mal"}}, rerun="all_but_studies")
     finally:
         classroom.demo_notebook = original
     assert {g: report.scores[g] for g in ("test_bc_policy", "test_bc_loss", "test_bc_easy")} == {

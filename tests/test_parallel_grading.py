@@ -101,7 +101,9 @@ def test_a_killed_worker_is_regraded_once_and_a_hanging_submission_only_times_ou
 
         killer = threading.Thread(target=kill_cys_worker, daemon=True)
         killer.start()
-        reports = {r.name: r for r in run_class_parallel(course, students, server.url, client, cell_timeout=20)}
+        # A kernel runs the hand-ins, so that the hanging one hangs.
+        reports = {r.name: r for r in run_class_parallel(course, students, server.url, client, cell_timeout=20,
+                                                         rerun="all_but_studies")}
         killer.join(5)
         grades = export_grades(None, server.url)
     assert killed, "cy's worker was never seen running its task"
