@@ -86,8 +86,10 @@ bench-train: $(STAMP)
 bench-marks: $(STAMP)
 	$(RUN) $(BIN)/python -m benchmarks.bench_pass_marks
 
+# One student's round against the standalone grader; `make bench-grade BASELINE=REV` measures the kit at
+# git revision REV beside it.
 bench-grade: $(STAMP) sandbox-deps
-	$(RUN) $(BIN)/python -m benchmarks.bench_grading
+	$(RUN) $(BIN)/python -m benchmarks.bench_grading $(if $(BASELINE),--baseline $(BASELINE))
 
 bench-class: $(STAMP) system-deps
 	$(RUN) $(BIN)/python -m benchmarks.bench_class

@@ -280,7 +280,7 @@ def test_the_default_no_rerun_grades_the_answer_key_fully_and_its_feedback_shows
     for name in (P1, P2):
         graded = json.loads((course / "autograded" / "ada" / ASSIGNMENT / name).read_text())
         key = json.loads((ANSWER_KEY / name).read_text())
-        assert graded["cells"][0]["source"] == NOT_RERUN_NOTEBOOK
+        assert "".join(graded["cells"][0]["source"]) == NOT_RERUN_NOTEBOOK
         # Every ungraded code cell shows the outputs of the student's own run.
         for mine, theirs in zip([c for c in graded["cells"][1:] if c["cell_type"] == "code"],
                                 [c for c in key["cells"] if c["cell_type"] == "code"]):
