@@ -7,7 +7,7 @@ writes, into ``dist/``::
     flappy-0.1.0-py3-none-any.whl      the student library, built with standard packaging
     flappy-hw1-student.zip             what students download:
         flappy-hw1/README.md           install, open, work, submit
-        flappy-hw1/requirements.txt    every package pinned, the two wheels below by path
+        flappy-hw1/requirements.txt    every package pinned (torch's CPU build), the two wheels below by path
         flappy-hw1/wheels/             flappy and flappy-hw1-lab (JupyterLab / nbgrader settings)
         flappy-hw1/hw1/*.ipynb         the release notebooks
 
@@ -43,6 +43,13 @@ STUDENT_FILES = Path(__file__).resolve().parent / "student_files"
 BUNDLE_NAME = f"flappy-{ASSIGNMENT}"
 ARCHIVE_NAME = f"{BUNDLE_NAME}-student.zip"
 STUDENT_TOOLS = ("jupyterlab", "nbgrader", "ipywidgets")  # beside the flappy wheel's own dependencies
+# PyPI's torch for Linux on x86-64 is the CUDA build, whose NVIDIA libraries add several GB that a
+# course on the CPU never uses; PyTorch's own index serves the CPU build (about 190 MB) as
+# "<version>+cpu". pip takes index options for the whole file, so the index is named once and an
+# environment marker makes only Linux x86-64 ask for the "+cpu" build.
+CPU_TORCH_INDEX = "https://download.pytorch.org/whl/cpu"
+CPU_TORCH_MARKER = 'sys_platform == "linux" and platform_machine == "x86_64"'
+OTHER_TORCH_MARKER = 'sys_platform != "linux" or platform_machine != "x86_64"'  # PEP 508 markers have no "not"
 
 # The instructor's side: every line of these is a secret, unless it is too generic to tell anything.
 SECRET_MODULES = ("autograder/bugs.py", "autograder/thresholds.py", "autograder/training_cache.py")
@@ -54,6 +61,7 @@ SHARED_LINES = (
     "@dataclass(frozen=True)",
     'with atomic_open(path, "wb") as handle:',
     "with torch.random.fork_rng(devices=[]):",
+    "path.parent.mkdir(parents=True, exist_ok=True)",
 )
 
 
@@ -103,6 +111,33 @@ def student_requirements() -> list[str]:
     return sorted((f"{needed[name]}=={pinned[name]}" for name in needed), key=str.lower)
 
 
+def with_cpu_torch(pins: list[str]) -> list[str]:
+    """``pins`` with the torch pin split by an environment marker: the CPU build on Linux x86-64."""
+    lines = []
+    for pin in pins:
+        name, _, version = pin.partition("==")
+        if _normalized(name) != "torch":
+            lines.append(pin)
+            continue
+        version = version.split("+")[0]
+        lines += [f"{name}=={version}+cpu ; {CPU_TORCH_MARKER}", f"{name}=={version} ; {OTHER_TORCH_MARKER}"]
+    return lines
+
+
+def requirements_text(pins: list[str], wheel_names: list[str]) -> str:
+    """The bundle's ``requirements.txt``: the CPU build's index, every pin, the wheels by relative path."""
+    lines = [
+        "# Everything a student needs, pinned. Install from this folder:",
+        "#   python3 -m venv .venv && .venv/bin/python -m pip install -r requirements.txt",
+        "# torch comes as its CPU build: on Linux x86-64 from PyTorch's index below (PyPI's is the CUDA",
+        "# build, several GB more); elsewhere PyPI's torch is the CPU build already.",
+        f"--extra-index-url {CPU_TORCH_INDEX}",
+        *with_cpu_torch(pins),
+        *(f"./wheels/{name}" for name in wheel_names),
+    ]
+    return "\n".join(lines) + "\n"
+
+
 def build_wheel(project: Path, parts: tuple[str, ...], out: Path) -> Path:
     """Build the wheel of ``project`` (only its ``parts`` are copied) into ``out``; the wheel's path."""
     with tempfile.TemporaryDirectory(prefix="wheel-") as tmp:
@@ -130,16 +165,10 @@ def assemble(folder: Path) -> dict[str, bytes]:
     wheels = folder / "wheels"
     flappy_wheel = build_wheel(ROOT, ("pyproject.toml", "flappy"), wheels)
     lab_wheel = build_wheel(STUDENT_FILES / "lab", ("pyproject.toml", "jupyter"), wheels)
-    requirements = [
-        "# Everything a student needs, pinned. Install from this folder:",
-        "#   python3 -m venv .venv && .venv/bin/python -m pip install -r requirements.txt",
-        *student_requirements(),
-        f"./wheels/{flappy_wheel.name}",
-        f"./wheels/{lab_wheel.name}",
-    ]
+    requirements = requirements_text(student_requirements(), [flappy_wheel.name, lab_wheel.name])
     files = {
         "README.md": (STUDENT_FILES / "README.md").read_bytes(),
-        "requirements.txt": ("\n".join(requirements) + "\n").encode(),
+        "requirements.txt": requirements.encode(),
         f"wheels/{flappy_wheel.name}": flappy_wheel.read_bytes(),
         f"wheels/{lab_wheel.name}": lab_wheel.read_bytes(),
     }

@@ -21,6 +21,11 @@ class UnfilledBlank(RuntimeError):
         return [f"UnfilledBlank: {self}"]
 
 
+def _listed(items) -> str:
+    items = list(items)
+    return items[0] if len(items) == 1 else f"{', '.join(items[:-1])} and {items[-1]}"
+
+
 @contextmanager
 def requires(*tasks: str):
     """Turn a stub's NotImplementedError (or a missing earlier result) into a one-line message."""
@@ -30,8 +35,9 @@ def requires(*tasks: str):
         yield
     except NotImplementedError as error:
         where = unfilled_blank(error)
-        detail = f" ({where} still raises NotImplementedError)" if where else ""
-        raise UnfilledBlank(f"this cell needs {', '.join(tasks)}; fill in the blank first{detail}") from None
+        blank = f"{where} still raises NotImplementedError" if where else "a blank still raises NotImplementedError"
+        raise UnfilledBlank(f"this cell needs {_listed(tasks)}, but {blank}: fill it in, run its cell, "
+                            "then run this cell again") from None
     except NameError as error:
-        raise UnfilledBlank(f"this cell needs {', '.join(tasks)} and the cells above it to have run "
-                            f"({error})") from None
+        raise UnfilledBlank(f"this cell needs {_listed(tasks)}, which the cells above make: run them first, "
+                            f"then this cell ({error})") from None

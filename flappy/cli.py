@@ -75,7 +75,10 @@ def make_policy(args):
 
 
 def main(argv=None) -> int:
+    from flappy.threads import use_course_threads
+
     args = build_parser().parse_args(argv)
+    use_course_threads()  # the notebooks' thread count, for the same speed and the same weights
     if args.notebook and args.method == "expert":
         print("error: --notebook applies to bc and bc_flow, not to the expert", file=sys.stderr)
         return 2

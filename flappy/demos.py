@@ -138,7 +138,9 @@ def _collect(mode: str, n_episodes: int, seed: int, rule: str, progress: bool) -
     envs = [FlappyEnv(mode) for _ in range(n_episodes)]
     obs = [env.reset(seed=s)[0] for env, s in zip(envs, episode_seeds(seed, n_episodes, salt=DEMO_SALT))]
     live = list(range(n_episodes))
-    with progress_bar(MAX_STEPS, f"demos {mode}", enabled=progress) as bar:
+    # The episodes run side by side, so the bar counts the step they have all reached.
+    with progress_bar(MAX_STEPS, f"collecting {n_episodes} {mode} demonstrations", enabled=progress,
+                      finished=_episodes(n_episodes)) as bar:
         while live:
             chunks = expert.plan_batch([envs[i] for i in live])
             still = []
@@ -151,6 +153,7 @@ def _collect(mode: str, n_episodes: int, seed: int, rule: str, progress: bool) -
                     still.append(i)
             live = still
             bar.update(1)
+            bar.set_postfix_str(f"{len(live)} of {_episodes(n_episodes)} flying", refresh=False)
     order = np.argsort(np.array(episode), kind="stable")
     return Demos(
         states=np.array(states, dtype=np.float32)[order],
@@ -159,6 +162,10 @@ def _collect(mode: str, n_episodes: int, seed: int, rule: str, progress: bool) -
         mode=mode,
         seed=seed,
     )
+
+
+def _episodes(n: int) -> str:
+    return f"{n} episode{'' if n == 1 else 's'}"
 
 
 def _save_atomically(path: Path, demos: Demos) -> None:

@@ -1,12 +1,18 @@
 """Pictures of the course: RGB frames drawn with numpy, and notebook animations.
 
 Frames need no window, display or ffmpeg: they are plain ``(H, W, 3)`` uint8 arrays.
-Animations use matplotlib's JavaScript player (``to_jshtml``), which embeds the
-frames in the notebook's HTML output.
+Animations are a small HTML and JavaScript player with the frames embedded as indexed
+PNGs: nothing is fetched from the network, and a rollout of a few hundred steps adds
+tens of kilobytes to a saved notebook.
 """
 
 from __future__ import annotations
 
+import base64
+import hashlib
+import html
+import struct
+import zlib
 from typing import Sequence
 
 import numpy as np
@@ -79,45 +85,113 @@ def _disc(frame: np.ndarray, col: float, row: float, radius: float, colour) -> N
     frame[r0:r1, c0:c1][inside] = colour
 
 
-ANIMATION_WIDTH = 600  # pixels: frames are scaled up by a whole factor to about this width
-TITLE_HEIGHT = 36  # pixels above the frames for the title
+ANIMATION_WIDTH = 600  # pixels: frames are shown scaled up by a whole factor to about this width
 
 
-def animate(frames: Sequence[np.ndarray], fps: int = 30, every: int = 2, title: str | None = None,
-            width: int = ANIMATION_WIDTH):
-    """A notebook animation (``IPython.display.HTML``) of ``frames`` ``(H, W, 3)``, showing every ``every``-th one.
+def png_bytes(frame: np.ndarray) -> bytes:
+    """An indexed-colour PNG of ``frame`` ``(H, W, 3)`` uint8 with at most 256 colours.
 
-    Each frame is scaled up by a whole factor to about ``width`` pixels (crisp pixels, no
-    blur); ``title`` is written in a band above the frames, inside the figure, so it is
-    never clipped (long titles wrap onto two lines).
+    The course's frames hold a handful of flat colours, so one byte a pixel and deflate
+    make a frame of a few hundred bytes (an RGB PNG of the same frame is several times larger).
     """
-    import textwrap
+    frame = np.asarray(frame, dtype=np.uint8)
+    rows, cols = frame.shape[:2]
+    packed = frame.reshape(-1, 3).astype(np.uint32) @ np.array([1 << 16, 1 << 8, 1], dtype=np.uint32)
+    keys, index = np.unique(packed, return_inverse=True)
+    colours = np.stack([keys >> 16, (keys >> 8) & 0xFF, keys & 0xFF], axis=1)
+    if len(colours) > 256:
+        raise ValueError(f"a frame has {len(colours)} colours; an indexed PNG holds at most 256")
+    scanlines = np.hstack([np.zeros((rows, 1), np.uint8), index.reshape(rows, cols).astype(np.uint8)])
 
-    import matplotlib.pyplot as plt
-    from IPython.display import HTML
-    from matplotlib import animation
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
 
+    header = struct.pack(">IIBBBBB", cols, rows, 8, 3, 0, 0, 0)  # 8-bit palette indices
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"PLTE", colours.astype(np.uint8).tobytes())
+            + chunk(b"IDAT", zlib.compress(scanlines.tobytes(), 9)) + chunk(b"IEND", b""))
+
+
+# The player: plain JavaScript on the frames embedded above it, nothing fetched from the network
+# (matplotlib's player loads an icon font from a CDN). Without JavaScript, e.g. in a notebook
+# that is not trusted, the first frame shows and the controls stay hidden.
+_PLAYER = """<div id="{id}" style="display:inline-block;font-family:sans-serif;font-size:13px">
+{title}<img src="data:image/png;base64,{first}" width="{width}" height="{height}" alt="{alt}"
+ style="display:block;image-rendering:crisp-edges;image-rendering:pixelated">
+<div data-controls style="display:none;align-items:center;gap:4px;margin-top:4px;width:{width}px">
+<button type="button" data-go="first" title="first frame">&#x23EE;&#xFE0E;</button>
+<button type="button" data-go="back" title="one frame back">&#x25C0;&#xFE0E;</button>
+<button type="button" data-go="play" title="play / pause" style="min-width:3em">&#x25B6;&#xFE0E;</button>
+<button type="button" data-go="next" title="one frame on">&#x25B6;&#xFE0E;|</button>
+<button type="button" data-go="last" title="last frame">&#x23ED;&#xFE0E;</button>
+<input type="range" min="0" max="{last}" value="0" style="flex:1">
+<span data-count style="min-width:6em;text-align:right">1 / {count}</span>
+</div></div>
+<script>
+(function () {{
+  var frames = [{frames}], tries = 0;
+  // The output may join the page only after this script has run (JupyterLab): look again shortly.
+  function setUp() {{
+    var root = document.getElementById("{id}");
+    if (!root) {{ if (++tries < 50) setTimeout(setUp, 100); return; }}
+    var image = root.querySelector("img"), slider = root.querySelector("input");
+    var count = root.querySelector("[data-count]"), play = root.querySelector("[data-go=play]");
+    var at = 0, timer = null;
+    function show(i) {{
+      at = Math.max(0, Math.min(frames.length - 1, i));
+      image.src = "data:image/png;base64," + frames[at];
+      slider.value = at;
+      count.textContent = (at + 1) + " / " + frames.length;
+    }}
+    function stop() {{ clearInterval(timer); timer = null; play.innerHTML = "&#x25B6;&#xFE0E;"; }}
+    function start() {{
+      if (at === frames.length - 1) show(0);
+      play.innerHTML = "&#x275A;&#x275A;";
+      timer = setInterval(function () {{ if (at < frames.length - 1) show(at + 1); else stop(); }}, {interval});
+    }}
+    var moves = {{first: function () {{ return 0; }}, back: function () {{ return at - 1; }},
+                 next: function () {{ return at + 1; }}, last: function () {{ return frames.length - 1; }}}};
+    root.querySelectorAll("button").forEach(function (button) {{
+      button.onclick = function () {{
+        var go = button.getAttribute("data-go");
+        if (go === "play") {{ if (timer) stop(); else start(); return; }}
+        stop(); show(moves[go]());
+      }};
+    }});
+    slider.oninput = function () {{ stop(); show(parseInt(slider.value, 10)); }};
+    root.querySelector("[data-controls]").style.display = "flex";
+  }}
+  setTimeout(setUp, 0);
+}})();
+</script>"""
+
+
+def animation_html(frames: Sequence[np.ndarray], fps: int = 30, every: int = 2, title: str | None = None,
+                   width: int = ANIMATION_WIDTH) -> str:
+    """A self-contained HTML player of ``frames`` ``(H, W, 3)`` uint8, showing every ``every``-th one.
+
+    The frames are embedded as indexed PNGs (a few hundred bytes each) and shown scaled up
+    by a whole factor to about ``width`` pixels, with crisp pixels; ``title`` goes above them.
+    The HTML names no URL: it plays offline, and a saved notebook stays small.
+    """
     shown = list(frames)[::every]
     if not shown:
         raise ValueError("animate() got no frames: record a rollout first")
     rows, cols = shown[0].shape[:2]
     scale = max(1, round(width / cols))
-    lines = textwrap.wrap(title, width=max(20, scale * cols // 8)) if title else []
-    band = TITLE_HEIGHT * (len(lines) > 0) + 16 * max(len(lines) - 1, 0)
-    dpi = 100
-    fig = plt.figure(figsize=(scale * cols / dpi, (scale * rows + band) / dpi), dpi=dpi)
-    ax = fig.add_axes((0, 0, 1, scale * rows / (scale * rows + band)))
-    ax.set_axis_off()
-    if lines:
-        fig.text(0.5, 1 - band / 2 / (scale * rows + band), "\n".join(lines), ha="center", va="center",
-                 fontsize=11)
-    image = ax.imshow(shown[0], interpolation="nearest", aspect="auto")
+    encoded = [base64.b64encode(png_bytes(frame)).decode("ascii") for frame in shown]
+    digest = hashlib.sha1("".join(encoded).encode() + (title or "").encode()).hexdigest()[:12]
+    heading = (f'<div style="max-width:{scale * cols}px;text-align:center;font-size:14px;margin-bottom:4px">'
+               f"{html.escape(title)}</div>\n") if title else ""
+    return _PLAYER.format(
+        id=f"flappy-animation-{digest}", title=heading, first=encoded[0], width=scale * cols, height=scale * rows,
+        alt=html.escape(title or "animation", quote=True), last=len(shown) - 1, count=len(shown),
+        frames=",".join(f'"{frame}"' for frame in encoded), interval=max(1, round(1000 * every / fps)),
+    )
 
-    def update(i):
-        image.set_data(shown[i])
-        return (image,)
 
-    anim = animation.FuncAnimation(fig, update, frames=len(shown), interval=1000 * every / fps, blit=True)
-    html = anim.to_jshtml(default_mode="once")
-    plt.close(fig)
-    return HTML(html)
+def animate(frames: Sequence[np.ndarray], fps: int = 30, every: int = 2, title: str | None = None,
+            width: int = ANIMATION_WIDTH):
+    """A notebook animation (``IPython.display.HTML``) of ``frames`` ``(H, W, 3)``; see :func:`animation_html`."""
+    from IPython.display import HTML
+
+    return HTML(animation_html(frames, fps=fps, every=every, title=title, width=width))

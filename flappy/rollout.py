@@ -152,7 +152,9 @@ def evaluate(
     from flappy.progress import progress_bar
 
     live = list(range(n_episodes))
-    with progress_bar(MAX_STEPS, f"evaluate {mode}", enabled=progress) as bar:
+    episodes = f"{n_episodes} episode{'' if n_episodes == 1 else 's'}"
+    # The episodes run side by side, so the bar counts the step they have all reached.
+    with progress_bar(MAX_STEPS, f"evaluating on {mode}", enabled=progress, finished=episodes) as bar:
         with _torch_seeded(seed):
             while live:
                 chunks = act(obs[live], [envs[i] for i in live])
@@ -168,7 +170,7 @@ def evaluate(
                         chunks = chunks[keep]
                         live = still
                     bar.update(1)
-                    bar.set_postfix(alive=len(live), refresh=False)
+                    bar.set_postfix_str(f"{len(live)} of {episodes} flying", refresh=False)
                     if not live:
                         break
     return EvalResult(

@@ -71,10 +71,10 @@ class TrainResult:
 
 
 def train(policy: torch.nn.Module, loss_fn, states, actions, config: TrainConfig | None = None,
-          progress: bool = True) -> TrainResult:
+          progress: bool = True, desc: str = "training") -> TrainResult:
     """Train ``policy`` in place on ``states (N, 4)`` and ``actions (N, 20)``; see the module docstring.
 
-    With EMA on, the policy ends with the averaged weights.
+    With EMA on, the policy ends with the averaged weights. ``desc`` names the work on the progress bar.
     """
     from flappy.progress import progress_bar
 
@@ -97,7 +97,7 @@ def train(policy: torch.nn.Module, loss_fn, states, actions, config: TrainConfig
     policy.train()
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(config.seed)
-        with progress_bar(config.steps, "train", enabled=progress) as bar:
+        with progress_bar(config.steps, desc, enabled=progress) as bar:
             for step in range(config.steps):
                 for group in optimizer.param_groups:
                     group["lr"] = config.lr_at(step)

@@ -32,6 +32,7 @@ import torch
 from torch import nn
 
 from flappy.policies import FlowMatchingPolicy
+from flappy.threads import course_threads
 from flappy.training import TrainConfig, TrainResult, train
 
 MODES = np.array([[0.25, 0.5], [0.75, 0.5]], dtype=np.float32)  # the two blobs' centres, inside [0, 1]^2
@@ -102,18 +103,6 @@ def _check_schedule(schedule) -> None:
         raise ValueError(f"the warm-up is two-dimensional: build the schedule with action_dim=2 (it has {dim})")
 
 
-class _one_thread:
-    """Run torch on one thread inside (restored afterwards): a network this small gains nothing from
-    more, loses much when the cores are busy, and one thread gives the same weights on every machine."""
-
-    def __enter__(self):
-        self.before = torch.get_num_threads()
-        torch.set_num_threads(1)
-
-    def __exit__(self, *exc):
-        torch.set_num_threads(self.before)
-
-
 def train_flow_2d(schedule, loss_fn, seed: int = 0, data=None, config: TrainConfig = FLOW_TRAIN,
                   progress: bool = False) -> tuple[FlowMatchingPolicy, TrainResult]:
     """Train a :class:`VelocityMLP` with ``loss_fn(policy, states (B, 1), points (B, 2))`` and ``schedule``.
@@ -127,8 +116,9 @@ def train_flow_2d(schedule, loss_fn, seed: int = 0, data=None, config: TrainConf
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         policy = FlowMatchingPolicy(schedule, VelocityMLP(state_dim=states.shape[1]))
-    with _one_thread():
-        result = train(policy, loss_fn, states, points, replace(config, seed=seed), progress=progress)
+    with course_threads():  # the same weights on every machine, whatever the caller's thread count
+        result = train(policy, loss_fn, states, points, replace(config, seed=seed), progress=progress,
+                       desc="training the 2-D flow")
     return policy, result
 
 
@@ -143,9 +133,9 @@ def train_regressor_2d(seed: int = 0, data=None, config: TrainConfig = REGRESSOR
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         regressor = MeanRegressor(state_dim=states.shape[1])
-    with _one_thread():
+    with course_threads():
         result = train(regressor, loss_fn or _squared_error, states, points, replace(config, seed=seed),
-                       progress=progress)
+                       progress=progress, desc="training the 2-D regressor")
     return regressor, result
 
 

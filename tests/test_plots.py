@@ -3,7 +3,6 @@
 import base64
 import os
 import re
-import struct
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
@@ -122,16 +121,38 @@ def test_num_steps_study_says_what_it_shows():
     assert neutral.axes[0].get_title().startswith("Episode length and evaluation time")
 
 
-def test_animation_is_large_and_keeps_its_title():
-    from flappy.render import ANIMATION_WIDTH, HEIGHT, WIDTH, animate
+def _embedded_pngs(html: str) -> list[bytes]:
+    return [base64.b64decode(frame) for frame in re.findall(r'"(iVBORw0KGgo[A-Za-z0-9+/=]*)"', html)]
 
-    frames = [np.full((HEIGHT, WIDTH, 3), 100, dtype=np.uint8)] * 4
-    html = animate(frames, every=2, title="a long title that a small figure used to clip at both of its ends").data
-    first = re.search(r'data:image/png;base64,([^"]+)"', html).group(1).replace("\\n", "").replace("\n", "")
-    png = base64.b64decode(first)
-    width, height = struct.unpack(">II", png[16:24])  # the PNG header's size
+
+def test_animation_is_self_contained_small_and_keeps_its_title():
+    from matplotlib.image import imread
+
+    from flappy import Expert, record_rollout
+    from flappy.render import ANIMATION_WIDTH, HEIGHT, WIDTH
+
+    rollout = record_rollout(Expert(seed=0), "hard", seed=0, episode=0, max_steps=320)  # P2's rollout's length
+    title = "flow matching <through> the first double pipes"
+    html = rollout.animate(every=2, title=title).data
+    assert not re.search(r"https?:|src=\"//|url\(|@import", html), "the player fetches nothing from the network"
+    assert len(html) < 150_000, f"{len(html)} bytes for a rollout of {rollout.length} steps"
+    frames = _embedded_pngs(html)
+    assert len(frames) == len(rollout.frames[::2]) == 161
+    for shown, frame in ((frames[0], rollout.frames[0]), (frames[-1], rollout.frames[-1])):
+        decoded = imread(__import__("io").BytesIO(shown), format="png")[..., :3]
+        assert np.array_equal(np.round(decoded * 255).astype(np.uint8), frame)
     scale = round(ANIMATION_WIDTH / WIDTH)
-    assert width == scale * WIDTH and height > scale * HEIGHT  # frames scaled up whole, a title band above
+    assert f'width="{scale * WIDTH}" height="{scale * HEIGHT}"' in html  # scaled up whole, pixels kept crisp
+    assert "image-rendering:pixelated" in html
+    assert "flow matching &lt;through&gt; the first double pipes" in html
+
+
+def test_a_png_of_many_colours_is_refused():
+    from flappy.render import png_bytes
+
+    noise = np.random.default_rng(0).integers(0, 256, size=(32, 32, 3), dtype=np.uint8)
+    with pytest.raises(ValueError, match="at most 256"):
+        png_bytes(noise)
 
 
 # -- progress bars: a finished bar is closed at its real total (never red in a notebook) --------------
@@ -200,3 +221,54 @@ def test_training_bar_is_closed_when_the_loss_raises(bars):
                                                                                  batch_size=4))
     (bar,) = bars.made
     assert bar.n == bar.total == 5 and bar.disable
+
+
+# -- progress labels: what is done, in the unit it is done in ---------------------------------------
+
+
+class _Handle:
+    def __init__(self):
+        self.shown = []
+
+    def update(self, obj):
+        self.shown.append(obj.data)
+
+
+@pytest.fixture
+def notebook_lines(monkeypatch):
+    """The closing lines the bars leave in a notebook, as a list that fills as bars close."""
+    import IPython.display
+    from tqdm.notebook import tqdm as notebook_tqdm
+
+    handle = _Handle()
+    monkeypatch.setattr("tqdm.auto.tqdm", notebook_tqdm)
+    monkeypatch.setattr(IPython.display, "display", lambda *args, **kwargs: handle)
+    return handle.shown
+
+
+def test_evaluation_and_collection_say_how_many_episodes(notebook_lines, midpoint_policy):
+    from flappy.demos import collect_demos
+
+    collect_demos("hard", n_episodes=3, seed=5, cache=False)
+    evaluate(midpoint_policy, "hard", n_episodes=4, seed=0)
+    assert [re.sub(r"in [0-9.]+ s", "in T s", line) for line in notebook_lines] == [
+        "collecting 3 hard demonstrations: 3 episodes in T s", "evaluating on hard: 4 episodes in T s"]
+
+
+def test_training_says_its_steps_and_where_it_stopped(notebook_lines):
+    model = torch.nn.Linear(4, 20)
+    calls = []
+
+    def loss(policy, states, actions):
+        calls.append(1)
+        if len(calls) > 5:
+            raise RuntimeError("loss broke")
+        return ((policy(states) - actions) ** 2).mean()
+
+    config = TrainConfig(steps=3, warmup_steps=0, batch_size=4)
+    train(model, loss, torch.zeros(16, 4), torch.zeros(16, 20), config, desc="training the 2-D flow")
+    with pytest.raises(RuntimeError):
+        train(model, loss, torch.zeros(16, 4), torch.zeros(16, 20), TrainConfig(steps=50, warmup_steps=0,
+                                                                                   batch_size=4))
+    assert [re.sub(r"[0-9.]+ s$", "T s", line) for line in notebook_lines] == [
+        "training the 2-D flow: 3 steps in T s", "training: stopped at 2 of 50 steps after T s"]

@@ -2,6 +2,7 @@
 
 import io
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -44,14 +45,75 @@ def test_the_bundle_holds_the_release_the_wheels_and_the_pins(bundle):
         "README.md", "requirements.txt", "hw1/p1_behaviour_cloning.ipynb", "hw1/p2_flow_matching.ipynb",
         f"wheels/{wheel.name}", "wheels/flappy_hw1_lab-0.1.0-py3-none-any.whl"))
     requirements = members[f"{BUNDLE_NAME}/requirements.txt"].decode().splitlines()
-    for pin in ("torch==2.13.0", "jupyterlab==4.6.7", "nbgrader==0.9.6", "gymnasium==1.4.0", "ipywidgets==8.1.9"):
+    for pin in ("jupyterlab==4.6.7", "nbgrader==0.9.6", "gymnasium==1.4.0", "ipywidgets==8.1.9"):
         assert pin in requirements
+    assert f"torch==2.13.0+cpu ; {student_bundle.CPU_TORCH_MARKER}" in requirements
     assert f"./wheels/{wheel.name}" in requirements
     names = {line.split("==")[0].lower() for line in requirements if "==" in line}
     assert not names & {"pytest", "pytest-xdist", "import-linter", "build"}, "instructor tools are not the students'"
     library = _members(wheel.read_bytes())
     assert {name.split("/")[0] for name in library} == {"flappy", "flappy-0.1.0.dist-info"}
     assert f"{BUNDLE_NAME}/hw1/{P1_NOTEBOOK}" in members
+
+
+PLATFORMS = {  # the markers' variables of a student's machine
+    "Linux PC": {"sys_platform": "linux", "platform_machine": "x86_64"},
+    "Linux on ARM": {"sys_platform": "linux", "platform_machine": "aarch64"},
+    "Mac": {"sys_platform": "darwin", "platform_machine": "arm64"},
+    "Windows": {"sys_platform": "win32", "platform_machine": "AMD64"},
+}
+
+
+def _requirements_for(text: str, platform: dict) -> dict[str, str]:
+    """``{name: specifier}`` of the requirement lines of ``text`` that apply on ``platform``."""
+    from packaging.requirements import Requirement
+
+    found = {}
+    for line in text.splitlines():
+        if not line or line.startswith(("#", "-", "./")):
+            continue
+        requirement = Requirement(line)
+        if requirement.marker is None or requirement.marker.evaluate(platform):
+            assert requirement.name not in found, f"{requirement.name} is pinned twice on {platform}"
+            found[requirement.name] = str(requirement.specifier)
+    return found
+
+
+def test_the_install_takes_torchs_cpu_build_on_linux_and_one_torch_everywhere():
+    text = student_bundle.requirements_text(["numpy==2.4.0", "torch==2.13.0", "tqdm==4.70.1"], ["flappy.whl"])
+    lines = text.splitlines()
+    index = lines.index(f"--extra-index-url {student_bundle.CPU_TORCH_INDEX}")
+    assert student_bundle.CPU_TORCH_INDEX == "https://download.pytorch.org/whl/cpu"
+    assert index < min(i for i, line in enumerate(lines) if "==" in line and not line.startswith("#"))
+    torch_pins = {name: _requirements_for(text, platform)["torch"] for name, platform in PLATFORMS.items()}
+    assert torch_pins == {"Linux PC": "==2.13.0+cpu", "Linux on ARM": "==2.13.0", "Mac": "==2.13.0",
+                          "Windows": "==2.13.0"}
+    for platform in PLATFORMS.values():
+        assert _requirements_for(text, platform).keys() == {"numpy", "torch", "tqdm"}
+    assert "./wheels/flappy.whl" in lines
+
+
+def test_the_students_jupyterlab_asks_nothing_about_news():
+    page_config = json.loads((student_bundle.STUDENT_FILES / "lab" / "jupyter" / "page_config.json").read_text())
+    plugin = "@jupyterlab/apputils-extension:announcements"
+    assert page_config["disabledExtensions"][plugin] is True
+    static = Path(sys.prefix) / "share" / "jupyter" / "lab" / "static"
+    assert any(plugin in path.read_text(errors="ignore") for path in static.glob("jlab_core.*.js")), (
+        f"this JupyterLab has no plugin {plugin}: the news setting has moved")
+
+
+def test_validate_with_the_students_settings_warns_of_no_unencrypted_kernel(tmp_path):
+    import nbformat
+
+    shutil.copy(student_bundle.STUDENT_FILES / "lab" / "jupyter" / "nbgrader_config.py", tmp_path)
+    notebook = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell("print(6 * 7)")])
+    nbformat.write(notebook, tmp_path / "tiny.ipynb")
+    env = {**os.environ, "JUPYTER_CONFIG_DIR": str(tmp_path / "config"), "PYTHONWARNINGS": "ignore"}
+    done = subprocess.run([sys.executable, "-m", "nbgrader", "validate", "tiny.ipynb"], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=300)
+    output = done.stdout + done.stderr
+    assert "Success! Your notebook passes all the tests." in output, output
+    assert "WARNING" not in output and "without encryption" not in output, output
 
 
 def test_the_same_sources_build_the_same_archive(bundle, tmp_path):
