@@ -67,9 +67,10 @@ test-fast: $(STAMP) system-deps
 	$(RUN) $(BIN)/lint-imports
 	$(RUN) $(PYTEST) -m "not slow" -q
 
-# One line a test (-v): a CI log that ends early still names the tests that ran and failed.
+# One line a test (-v): a CI log that ends early still names the tests that ran and failed. The longest
+# tests start first (tests/conftest.py) and an idle worker takes tests queued for the other (worksteal).
 test-slow: $(STAMP) system-deps
-	$(RUN) $(PYTEST) -m "slow and not catalogue" -v --durations=12
+	$(RUN) $(PYTEST) -m "slow and not catalogue" --dist worksteal -v --durations=12
 
 # The nine catalogue entries make test leaves out, end to end (four to five minutes each on a
 # slow 2-core machine, two at a time):

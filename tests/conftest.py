@@ -17,6 +17,27 @@ def shared_tmp(tmp_path_factory):
     return folder
 
 
+# The longest end-to-end tests, longest first (as measured on a slow 2-core machine): they start first, and
+# with `--dist worksteal` (make test-slow) the shorter ones fill in beside them, instead of one long test
+# starting last and setting the suite's length.
+LONGEST_FIRST = [
+    "test_a_class_round_trip_in_parallel_into_postgres",
+    "test_an_attacking_hand_in_gets_its_points_and_touches_nothing",
+    "test_the_bundle_installs_in_a_fresh_environment_and_p1_runs_there",
+    "test_the_default_no_rerun_grades_the_answer_key_fully_and_its_feedback_shows_the_grader",
+    "test_rerun_all_runs_every_cell_and_grades_the_same",
+    "test_points_come_from_the_grader_whatever_the_kernel_does_to_the_graded_cells",
+    "test_a_hanging_cell_and_a_dead_kernel_cost_only_their_own_cells",
+    "test_a_killed_worker_is_regraded_once_and_a_hanging_submission_only_times_out",
+    "test_a_gradebook_server_stopped_mid_run_loses_nothing_and_the_rerun_completes",
+]
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: index for index, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(getattr(item, "originalname", item.name), len(rank)))
+
+
 @pytest.fixture(scope="session")
 def run_tmp_path(tmp_path_factory):
     return shared_tmp(tmp_path_factory)
