@@ -7,12 +7,18 @@ cells from the file's text (:mod:`autograder.harness`), runs the task's checks
 against it, and writes the report that this module reads.
 
 Grading refuses to start where the sandbox cannot run, unless the instructor set
-``AUTOGRADER_UNSANDBOXED=1``; then every task's messages say so.
+``AUTOGRADER_UNSANDBOXED=1``; then every task's messages say so. A hand-in that cannot
+be graded at all (no such file, not a notebook, a notebook of another course) is refused
+with one line, :class:`HandInError`, before any process starts. Each harness runs under
+limits of its own (:data:`HARNESS_MEMORY`, :func:`harness_cpu_seconds`): a task whose
+checks exceed them scores zero, and the other tasks are graded as usual.
 """
 
 from __future__ import annotations
 
 import json
+import resource
+import signal
 import subprocess
 import sys
 import tempfile
@@ -20,9 +26,52 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from autograder import sandbox
+from autograder.harness import course_answer_cells
 from autograder.repo import tool_env
 from autograder.tasks import CHECKS_DIR, TASKS, Task, tasks_of
 from autograder.thresholds import GRADER_THREADS
+from flappy.notebook_loader import NotebookError, answer_cells, read_notebook
+
+# Address space of a harness process: torch, pytest, the checks and the environment map about
+# 1 GB; the checks of a correct hand-in never come near this. The hard limit stays as it was, so
+# that the worker's sandbox can give the worker its own, larger one.
+HARNESS_MEMORY = 3 * 1024**3
+HARNESS_CPU_MARGIN = 120  # CPU seconds a harness may use past its worker's: start-up, the episodes, the demos
+HARNESS_CPU_STATUSES = (-signal.SIGXCPU, -signal.SIGKILL)
+
+
+class HandInError(ValueError):
+    """A hand-in that cannot be graded at all; the message (one line) names the file and what to do."""
+
+
+def harness_cpu_seconds(task: Task) -> int:
+    """CPU time of a task's harness process: what its own checks need, beside its worker's limit."""
+    return task.cpu_seconds + HARNESS_CPU_MARGIN
+
+
+def check_hand_in(notebook: Path) -> None:
+    """Raise :class:`HandInError` unless ``notebook`` is a readable notebook with answer cells of this course."""
+    notebook = Path(notebook)
+    try:
+        cells = {grade_id for grade_id, _ in answer_cells(read_notebook(notebook))}
+    except NotebookError as problem:
+        raise HandInError(str(problem)) from None
+    expected = course_answer_cells(notebook.name)
+    if not cells & set(expected):
+        raise HandInError(f"{notebook} has none of the answer cells of this course's {notebook.name} "
+                          f"({', '.join(expected)}): it is another notebook; hand in the course's {notebook.name} "
+                          "with your answers in its answer cells")
+
+
+def _limit_the_harness(pid: int, cpu_seconds: int) -> None:
+    """Memory and CPU limits of a harness process, set from outside it (no code runs in the child first)."""
+    try:
+        _, hard = resource.prlimit(pid, resource.RLIMIT_AS)
+        resource.prlimit(pid, resource.RLIMIT_AS, (min(HARNESS_MEMORY, hard), hard))
+        resource.prlimit(pid, resource.RLIMIT_CPU, (cpu_seconds, cpu_seconds + 5))
+        resource.prlimit(pid, resource.RLIMIT_CORE, (0, 0))  # a harness at its limit leaves no gigabyte behind
+    except ProcessLookupError:
+        pass  # it ended already: its report, or its absence, says how
 
 
 @dataclass
@@ -44,9 +93,16 @@ def _grader_env() -> dict:
 
 
 def grade_task(task: Task, notebook: Path) -> TaskResult:
-    """Run the checks of ``task`` on ``notebook`` in a fresh process; never raises for bad student code."""
+    """Run the checks of ``task`` on ``notebook`` in a fresh process; never raises for bad student code.
+
+    Raises :class:`HandInError` for a hand-in that cannot be graded at all.
+    """
     require_sandbox()
-    notebook = Path(notebook).resolve()
+    check_hand_in(notebook)
+    return _run_checks(task, Path(notebook).resolve())
+
+
+def _run_checks(task: Task, notebook: Path) -> TaskResult:
     with tempfile.TemporaryDirectory(prefix="grade-") as tmp:
         report = Path(tmp) / "report.json"
         command = [
@@ -55,18 +111,20 @@ def grade_task(task: Task, notebook: Path) -> TaskResult:
             "-c", str(CHECKS_DIR / "pytest.ini"), f"--notebook={notebook}", f"--report={report}",
             f"--worker-cpu-seconds={task.cpu_seconds}", f"--worker-wall-seconds={task.wall_seconds}",
         ]
+        harness = subprocess.Popen(command, cwd=tmp, env=_grader_env(), stdout=subprocess.PIPE,
+                                   stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+        _limit_the_harness(harness.pid, harness_cpu_seconds(task))
         try:
-            done = subprocess.run(command, cwd=tmp, env=_grader_env(), capture_output=True, text=True,
-                                  timeout=task.harness_seconds, stdin=subprocess.DEVNULL)
+            stdout, stderr = harness.communicate(timeout=task.harness_seconds)
         except subprocess.TimeoutExpired:
+            harness.kill()
+            harness.communicate()
             return TaskResult(task.grade_id, 0.0, task.points,
                               [f"the checks did not finish within {task.harness_seconds} s: "
                                "does your code wait for something that never comes?"])
         if not report.exists():
-            tail = (done.stdout + done.stderr).strip().splitlines()[-3:]
             return TaskResult(task.grade_id, 0.0, task.points,
-                              ["the grader could not run your code (its process ended early: "
-                               f"exit status {done.returncode}). Last lines: " + " | ".join(tail)])
+                              [_why_the_harness_ended(task, harness.returncode, stdout + stderr)])
         checks = json.loads(report.read_text())
     points = round(sum(c["points"] for c in checks), 6)
     messages = list(dict.fromkeys([c["message"] for c in checks if c["message"]] +
@@ -76,6 +134,21 @@ def grade_task(task: Task, notebook: Path) -> TaskResult:
     if sandbox.unsandboxed():
         messages.append(sandbox.UNSANDBOXED_NOTE)
     return TaskResult(task.grade_id, min(points, task.points), task.points, messages)
+
+
+def _why_the_harness_ended(task: Task, status: int, output: str) -> str:
+    """What to tell the student when a harness ended without its report."""
+    if status in HARNESS_CPU_STATUSES:
+        return (f"checking your code took the grader more than its {harness_cpu_seconds(task)} s of CPU time for this "
+                "task, so the task scores zero: does your code call the objects it was given far more often than "
+                "the task needs?")
+    if "MemoryError" in output or "can't allocate memory" in output:
+        return (f"checking your code took the grader more than its {HARNESS_MEMORY // 1024**3} GiB of memory for "
+                "this task, so the task scores zero: does your code pass or return far larger tensors than the "
+                "check gave it?")
+    tail = output.strip().splitlines()[-3:]
+    return f"the grader could not run your code (its process ended early: exit status {status}). Last lines: " + \
+        " | ".join(tail)
 
 
 def require_sandbox() -> None:
@@ -91,9 +164,18 @@ def require_sandbox() -> None:
 
 
 def grade_notebook(notebook: Path, only: list[str] | None = None) -> dict[str, TaskResult]:
-    """Every task of the notebook (found by its file name), or just the ``only`` ones."""
-    tasks = [t for t in tasks_of(Path(notebook).name) if not only or t.grade_id in only]
+    """Every task of the notebook (found by its file name), or just the ``only`` ones.
+
+    Raises :class:`HandInError` (a ``ValueError``) before any task starts when the
+    hand-in cannot be graded at all, ``ValueError`` for a file name of no graded notebook.
+    """
+    notebook = Path(notebook)
+    if not notebook.exists():
+        raise HandInError(f"no notebook at {notebook}: check the path of the hand-in")
+    tasks = [t for t in tasks_of(notebook.name) if not only or t.grade_id in only]
     if not tasks:
         known = sorted({t.notebook for t in TASKS.values()})
-        raise ValueError(f"{Path(notebook).name} is not a graded notebook of this course: expected one of {known}")
-    return {task.grade_id: grade_task(task, notebook) for task in tasks}
+        raise ValueError(f"{notebook.name} is not a graded notebook of this course: expected one of {known}")
+    require_sandbox()
+    check_hand_in(notebook)
+    return {task.grade_id: _run_checks(task, notebook.resolve()) for task in tasks}

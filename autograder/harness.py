@@ -14,11 +14,22 @@ reach the modules and schedules it holds, and call it or its ``forward``,
 a stand-in's gradient is the one backpropagation brought, and nothing of the harness
 can be changed from over there: no ``register_forward_hook``, no ``load_state_dict``,
 no ``__globals__``.
+
+Nothing the worker sends may cost this process more than the task: one message holds
+at most :data:`FROM_WORKER_MAX_MESSAGE` bytes (a larger one is read past and refused), a
+call of a grader's object carries tensors of the batch the check handed over (else it
+is refused, and nothing is recorded), and a task's worker may make at most
+:data:`MAX_REQUESTS_SERVED` requests carrying :data:`MAX_BYTES_SERVED` bytes in all;
+past that the harness stops serving it and the task's remaining checks fail saying why.
 """
 
 from __future__ import annotations
 
+import ast
+import functools
 import inspect
+import json
+import math
 import os
 import resource
 import shutil
@@ -43,6 +54,12 @@ SCRATCH_BYTES = 256 * 1024**2  # its scratch folder is this much memory, not the
 # through the sandbox (which exits with 128 + the signal) or as a plain child (minus the signal).
 CPU_LIMIT_STATUSES = (128 + signal.SIGXCPU, -signal.SIGXCPU)
 KILLED_STATUSES = (128 + signal.SIGKILL, -signal.SIGKILL)
+# What the worker may cost this process. A correct task sends the harness well under a megabyte per
+# message (the trained weights are the largest) and makes a few hundred requests of it.
+FROM_WORKER_MAX_MESSAGE = 64 * 1024**2
+MAX_REQUESTS_SERVED = 10_000
+MAX_BYTES_SERVED = 256 * 1024**2
+MAX_ARRAYS_PER_CALL = 8
 
 
 def _is_data(value) -> bool:
@@ -86,8 +103,68 @@ def serve_the_graders_objects(endpoint, op: str, body: dict, codec):
         args, kwargs = body.get("args", []), body.get("kwargs", {})
         if not isinstance(args, list) or not isinstance(kwargs, dict):
             raise TypeError("a call's arguments came in the wrong form")
+        refuse_unexpected_sizes(target, args, kwargs, endpoint.open_requests)
         return endpoint.run_recorded(body, codec, lambda: target(*args, **kwargs))
     raise ValueError(f"the worker asked for {str(op)[:40]!r}, which the grader does not serve")
+
+
+def _called(target) -> str:
+    """How a message names a grader's object that the student's code called."""
+    if inspect.ismethod(target):
+        return f"the grader's {target.__name__}"
+    return "the model it was given"
+
+
+def refuse_unexpected_sizes(target, args, kwargs, open_requests) -> None:
+    """Raise :class:`Refused` unless every array of a call fits a batch that the grader handed over.
+
+    The grader's objects take rows of at most one action chunk (``x (B, 20)``, ``state
+    (B, 4)``, ``t (B,)``), for a batch ``B`` of the states or actions the check gave the
+    student's code; an array of at most one chunk's numbers (a time, a scalar) fits any.
+    """
+    import torch
+
+    from autograder.protocol import Refused
+    from flappy import ACTION_CHUNK
+
+    arrays = [a for a in _arrays((args, kwargs)) if math.prod(a.shape) > ACTION_CHUNK]
+    batches = sorted({shape[0] for shapes in open_requests for shape in shapes if shape})
+    expected = (f"in this check the states have a batch of {' or '.join(map(str, batches))}, so it takes "
+                "x (B, 20), state (B, 4) and t (B,) of that batch B" if batches else
+                "this check gave your code no batch of states")
+    if len(arrays) > MAX_ARRAYS_PER_CALL:
+        raise Refused(f"your code called {_called(target)} with {len(arrays)} arrays; {expected}")
+    for array in arrays:  # each has at least one axis: a 0-d array holds one number
+        rows = array.shape[0]
+        if rows not in batches or math.prod(array.shape) > rows * ACTION_CHUNK:
+            kind = "tensor" if isinstance(array, torch.Tensor) else "array"
+            raise Refused(f"your code called {_called(target)} with a {kind} of shape {tuple(array.shape)}, "
+                          f"which the grader refuses: {expected}")
+
+
+def _arrays(value) -> list:
+    import numpy as np
+    import torch
+
+    if isinstance(value, (torch.Tensor, np.ndarray)):
+        return [value]
+    if isinstance(value, (list, tuple)):
+        return [a for v in value for a in _arrays(v)]
+    if isinstance(value, dict):
+        return [a for v in value.values() for a in _arrays(v)]
+    return []
+
+
+@functools.lru_cache(maxsize=None)
+def course_answer_cells(notebook_name: str) -> dict[str, tuple[str, ...]]:
+    """The answer cells of the course's notebook ``notebook_name``: grade_id -> the names each defines."""
+    from autograder.repo import source_notebook
+    from flappy.notebook_loader import answer_cells, without_ipython_syntax
+
+    cells = answer_cells(json.loads(source_notebook(notebook_name).read_text(encoding="utf-8")))
+    return {grade_id: tuple(node.name for node in ast.parse(without_ipython_syntax(source)).body
+                            if isinstance(node, (ast.FunctionDef, ast.ClassDef)))
+            for grade_id, source in cells}
 
 
 class SandboxedWorker:
@@ -100,6 +177,7 @@ class SandboxedWorker:
     def __init__(self, cpu_seconds: int, wall_seconds: float, threads: int = 1):
         self.cpu_seconds, self.wall_seconds = cpu_seconds, wall_seconds
         self.endpoint = self.defs = None
+        self.requests_served = self.bytes_served = 0
         self._scratch = Path(tempfile.mkdtemp(prefix="worker-"))
         argv = [sys.executable, "-I", str(WORKER), "--threads", str(threads)]
         env = {"OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads), "PYTHONWARNINGS": "ignore",
@@ -115,9 +193,11 @@ class SandboxedWorker:
             self.process = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                             stderr=subprocess.DEVNULL, cwd=self._scratch, env=tool_env(**env),
                                             start_new_session=True)
-            # The CPU limit is the one that decides (autograder.tasks), with or without the sandbox.
+            # The CPU limit is the one that decides (autograder.tasks), with or without the sandbox; the
+            # memory limit replaces the harness's own, which the worker inherited.
             try:
                 resource.prlimit(self.process.pid, resource.RLIMIT_CPU, (cpu_seconds, cpu_seconds + 1))
+                resource.prlimit(self.process.pid, resource.RLIMIT_AS, (WORKER_MEMORY, WORKER_MEMORY))
             except ProcessLookupError:
                 pass  # it ended already: load() reports how
 
@@ -125,9 +205,12 @@ class SandboxedWorker:
         """Send the notebook's text; the worker runs its answer cells, as the kernel runs them."""
         from autograder.protocol import Endpoint
 
-        self.endpoint = Endpoint(self.process.stdout, self.process.stdin, self._serve, explain=self._why_it_ended)
+        self.endpoint = Endpoint(self.process.stdout, self.process.stdin, self._serve, explain=self._why_it_ended,
+                                 max_message=FROM_WORKER_MAX_MESSAGE)
+        name = Path(notebook).name
         text = Path(notebook).read_text(encoding="utf-8")
-        self.defs, _ = self.endpoint.request("load", {"name": Path(notebook).name, "text": text})
+        cells = {grade_id: list(names) for grade_id, names in course_answer_cells(name).items()}
+        self.defs, _ = self.endpoint.request("load", {"name": name, "text": text, "course_cells": cells})
         return self
 
     def _why_it_ended(self, message: str) -> str:
@@ -154,6 +237,18 @@ class SandboxedWorker:
                 "a crash, or more memory than the grader allows)")
 
     def _serve(self, op: str, body: dict, codec):
+        from autograder.protocol import ProtocolError
+
+        self.requests_served += 1
+        self.bytes_served += sum(len(buffer) for buffer in codec.buffers)
+        if self.requests_served > MAX_REQUESTS_SERVED or self.bytes_served > MAX_BYTES_SERVED:
+            # The worker waits for this reply, so no later request could be told apart from it: stop here.
+            self.endpoint.broken = (
+                "your code called the objects it was given more than the grader serves in one task "
+                f"({MAX_REQUESTS_SERVED} requests, {MAX_BYTES_SERVED // 1024**2} MiB of arguments in all), so the "
+                "grader stopped grading it: call the model once per Euler step, with the check's own batch")
+            self.process.kill()
+            raise ProtocolError(self.endpoint.broken)
         return serve_the_graders_objects(self.endpoint, op, body, codec)
 
     def train(self, recipe: str, mode: str, seed: int, config, demos, weights: bool = False) -> dict:

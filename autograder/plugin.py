@@ -72,9 +72,22 @@ def student_message(excinfo) -> str:
     from autograder.protocol import ProtocolError
     from flappy.public_checks import describe_failure
 
-    if isinstance(excinfo.value, (pytest.fail.Exception, ProtocolError)):
-        return str(excinfo.value)
-    return describe_failure(excinfo.value)
+    error = excinfo.value
+    if isinstance(error, (pytest.fail.Exception, ProtocolError)):
+        return str(error)
+    if _out_of_memory_here(error):
+        from autograder.grade import HARNESS_MEMORY
+
+        return (f"checking your code took the grader more than its {HARNESS_MEMORY // 1024**3} GiB of memory: "
+                "does your code pass or return far larger tensors than the check gave it?")
+    return describe_failure(error)
+
+
+def _out_of_memory_here(error: BaseException) -> bool:
+    """The harness's own allocation failed (the worker's errors come described by the worker)."""
+    if getattr(error, "student_description", None):
+        return False
+    return isinstance(error, MemoryError) or (isinstance(error, RuntimeError) and "can't allocate memory" in str(error))
 
 
 def check_points(item) -> float:

@@ -17,7 +17,9 @@ imported: a message is a JSON header plus numbered byte buffers, and a value is
 Frames are ``b"FMZ1"``, the header's length and the number of buffers (big-endian
 uint32 each), the header, then each buffer as a uint64 length and its bytes; the sizes
 are capped (:data:`MAX_HEADER`, :data:`MAX_BUFFER`, :data:`MAX_BUFFERS`), so the other
-side cannot make this one read without end.
+side cannot make this one read without end. An endpoint may take less than
+:data:`MAX_MESSAGE` in one message (the harness does): a larger one is read past, never
+kept, and refused as a value too large (:class:`TooLarge`), the connection intact.
 
 The same code runs on both sides, in :class:`Endpoint`: it numbers the objects it hands
 out, sends requests and serves the other side's requests that arrive while it waits
@@ -67,6 +69,30 @@ class RemoteError(Exception):
     """An exception of a type the protocol does not name, raised on the other side."""
 
 
+class Refused(ValueError):
+    """A request this side will not serve; its message, written for the student, is what they read."""
+
+    def __init__(self, message: str):
+        super().__init__(message)
+        self.student_description = message
+
+
+class TooLarge(Exception):
+    """A message over this endpoint's limit: read past, never decoded; what the student reads says so."""
+
+    def __init__(self, header: dict, size: int, limit: int):
+        self.header, self.size, self.limit = header, size, limit
+        self.student_description = (
+            f"your code sent the grader {_megabytes(size)} in one message, more than the {_megabytes(limit)} it "
+            "takes: call the objects the check gave it with tensors of the check's own batch, and return values "
+            "of the size asked for")
+        super().__init__(self.student_description)
+
+
+def _megabytes(size: int) -> str:
+    return f"{size / 1024**2:.0f} MiB" if size >= 1024**2 else f"{size} bytes"
+
+
 def remote_exception(kind: str, message: str, description: str | None) -> BaseException:
     """The exception to raise here for one raised over there; ``student_description`` says what it means."""
     message = str(message)[:MAX_MESSAGE_TEXT]
@@ -98,7 +124,17 @@ def _read_exactly(stream, n: int) -> bytes:
     return bytes(data)
 
 
-def read_frame(stream) -> tuple[dict, list[bytes]]:
+def _read_past(stream, n: int) -> None:
+    """Read ``n`` bytes and keep none of them."""
+    while n > 0:
+        chunk = stream.read(min(n, 1024**2))
+        if not chunk:
+            raise ProtocolError("the other side closed the connection")
+        n -= len(chunk)
+
+
+def read_frame(stream, max_message: int = MAX_MESSAGE) -> tuple[dict, list[bytes]]:
+    """One message; raises :class:`TooLarge` (the frame read to its end) past ``max_message`` bytes of buffers."""
     prefix = _read_exactly(stream, 12)
     if prefix[:4] != MAGIC:
         raise ProtocolError("a message did not start with the protocol's mark")
@@ -117,7 +153,13 @@ def read_frame(stream) -> tuple[dict, list[bytes]]:
         total += size
         if size > MAX_BUFFER or total > MAX_MESSAGE:
             raise ProtocolError(f"a message's buffers are over the limit of {MAX_MESSAGE} bytes")
-        buffers.append(_read_exactly(stream, size))
+        if total > max_message:
+            buffers = []  # what was kept goes: nothing of this message is decoded
+            _read_past(stream, size)
+        else:
+            buffers.append(_read_exactly(stream, size))
+    if total > max_message:
+        raise TooLarge(header, total, max_message)
     return header, buffers
 
 
@@ -131,6 +173,7 @@ class _Codec:
         self.endpoint = endpoint
         self.buffers = buffers if buffers is not None else []
         self.with_grad: list[torch.Tensor] = []  # in the order the tensors appear
+        self.shapes: list[tuple[int, ...]] = []  # of the arrays encoded, in order
 
     def _buffer(self, data: bytes) -> int:
         self.buffers.append(data)
@@ -153,6 +196,7 @@ class _Codec:
             name = _NUMPY_NAMES.get(value.dtype)
             if name is None:
                 raise TypeError(f"an array of dtype {value.dtype} cannot be sent")
+            self.shapes.append(tuple(value.shape))
             return {"t": "ndarray", "dtype": name, "shape": list(value.shape),
                     "buf": self._buffer(np.ascontiguousarray(value).tobytes())}
         if isinstance(value, (list, tuple)):
@@ -165,6 +209,7 @@ class _Codec:
         name = _TORCH_NAMES.get(tensor.dtype)
         if name is None:
             raise TypeError(f"a tensor of dtype {tensor.dtype} cannot be sent")
+        self.shapes.append(tuple(tensor.shape))
         out = {"t": "tensor", "dtype": name, "shape": list(tensor.shape),
                "device": "meta" if tensor.device.type == "meta" else "cpu", "grad": bool(tensor.requires_grad),
                "buf": None}
@@ -261,12 +306,17 @@ class Endpoint:
     it: what one side lets the other ask differs); ``proxy(number)`` makes the local
     stand-in for an object of the other side. ``rng`` states travel with every message
     when ``share_rng`` is set, so that both sides draw from one stream of torch random
-    numbers, as one process would.
+    numbers, as one process would. ``max_message`` bounds what one message from the other
+    side may hold; ``open_requests`` holds the array shapes of each request this side sent
+    that awaits its reply (what the other side was given to work on).
     """
 
     def __init__(self, reader, writer, serve: Callable[[str, dict, "_Codec"], Any], share_rng: bool = True,
-                 student_side: bool = False, explain: Callable[[str], str] | None = None):
+                 student_side: bool = False, explain: Callable[[str], str] | None = None,
+                 max_message: int = MAX_MESSAGE):
         self.reader, self.writer = reader, writer
+        self.max_message = max_message
+        self.open_requests: list[list[tuple[int, ...]]] = []
         self._serve = serve
         self.share_rng = share_rng
         self.student_side = student_side  # there, even SystemExit from the student's code is only reported
@@ -299,7 +349,7 @@ class Endpoint:
         return Proxy(self, number)
 
     # messages
-    def _send(self, header: dict, body: Any) -> None:
+    def _send(self, header: dict, body: Any) -> _Codec:
         if self.broken:
             raise ProtocolError(self.broken)
         codec = _Codec(self)
@@ -311,12 +361,17 @@ class Endpoint:
         except OSError as error:  # a closed pipe: the other side is gone
             self.broken = self._explain(f"the connection failed ({error})")
             raise ProtocolError(self.broken) from None
+        return codec
 
-    def _receive(self) -> tuple[dict, Any, _Codec]:
+    def _receive(self) -> tuple[dict, Any, _Codec | None]:
+        """The next message; one over ``max_message`` comes as ``(header, TooLarge, None)``."""
         if self.broken:
             raise ProtocolError(self.broken)
         try:
-            header, buffers = read_frame(self.reader)
+            try:
+                header, buffers = read_frame(self.reader, self.max_message)
+            except TooLarge as too_large:
+                return too_large.header, too_large, None
             codec = _Codec(self, buffers)
             try:
                 body = codec.decode(header.get("body"))
@@ -344,10 +399,21 @@ class Endpoint:
 
     def request(self, op: str, body: dict) -> tuple[Any, _Codec]:
         """Send ``op`` and wait for its reply, serving the other side's requests meanwhile."""
-        self._send({"kind": "request", "op": op}, body)
+        self.open_requests.append(self._send({"kind": "request", "op": op}, body).shapes)
+        try:
+            return self._await_reply()
+        finally:
+            self.open_requests.pop()
+
+    def _await_reply(self) -> tuple[Any, _Codec]:
         while True:
             header, value, codec = self._receive()
             kind = header.get("kind")
+            if isinstance(value, TooLarge):
+                if kind == "request":
+                    self._refuse(value)
+                    continue
+                raise value
             if kind == "reply":
                 return value, codec
             if kind == "error":
@@ -372,10 +438,20 @@ class Endpoint:
         except BaseException as error:  # the other side's code may raise anything: it is reported, not obeyed
             if not isinstance(error, Exception) and not self.student_side:
                 raise
-            self._send({"kind": "error"}, {"type": type(error).__name__, "message": str(error)[:MAX_MESSAGE_TEXT],
-                                           "description": describe(error)})
+            self._refuse(error)
             return
-        self._send({"kind": "reply"}, result)
+        try:
+            self._send({"kind": "reply"}, result)
+        except ProtocolError:
+            raise
+        except Exception as error:  # a value the wire cannot carry (a complex tensor, say): nothing was sent yet
+            self._refuse(Refused(f"your code returned a value the grader cannot take ({str(error)[:200]}): "
+                                 "return tensors of a real or integer dtype, or plain Python values"))
+
+    def _refuse(self, error: BaseException) -> None:
+        """Answer the request being served with ``error``, as the other side will raise it."""
+        self._send({"kind": "error"}, {"type": type(error).__name__, "message": str(error)[:MAX_MESSAGE_TEXT],
+                                       "description": describe(error)})
 
     def serve_forever(self) -> int:
         """Answer the other side's requests until it closes the pipe (0) or sends what is not a request (2)."""
@@ -384,6 +460,9 @@ class Endpoint:
                 header, body, codec = self._receive()
             except ProtocolError:
                 return 0
+            if isinstance(body, TooLarge) and header.get("kind") == "request":
+                self._refuse(body)
+                continue
             if header.get("kind") != "request" or not isinstance(body, dict) or not isinstance(header.get("op"), str):
                 return 2
             self.answer(header["op"], body, codec)

@@ -78,13 +78,17 @@ class Worker:
         raise ValueError(f"the worker does not know {op!r}")
 
     def _load(self, body: dict):
-        from flappy.notebook_loader import load_notebook
+        from flappy.notebook_loader import notebook_module, parse_notebook
 
         name = Path(_name(body.get("name"))).name
-        path = self.scratch / name
-        path.write_text(body["text"])
+        cells = body.get("course_cells") or {}
+        if not isinstance(cells, dict) or not all(
+                isinstance(names, list) and all(isinstance(n, str) for n in names) for names in cells.values()):
+            raise ValueError("the course's answer cells came in the wrong form")
+        # Named as the student's file, so that every message about it names that file.
+        notebook = parse_notebook(body["text"], name)
         # As the kernel runs them: a cell that fails costs only the tasks that need its names.
-        self.definitions = load_notebook(path, strict=False)
+        self.definitions = notebook_module(notebook, Path(name), strict=False, course_cells=cells)
         return self.definitions
 
     def _train(self, body: dict) -> dict:

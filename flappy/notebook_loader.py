@@ -11,7 +11,9 @@ instructor's source notebook (with ``### BEGIN SOLUTION`` markers) therefore loa
 as the reference solution, and a student's notebook as their own code.
 
 The command line and any grader load a notebook's blanks through this one
-function, so what they run is what the notebook's answer cells say.
+function, so what they run is what the notebook's answer cells say. A grader that
+knows the course's answer cells (``course_cells``) gets, for a name whose cell was
+deleted or never defined it, an error that says so (:class:`MissingAnswer`).
 """
 
 from __future__ import annotations
@@ -33,6 +35,14 @@ class NotebookError(ValueError):
     """A notebook that cannot be loaded: the message says which file and cell, and what to do."""
 
 
+class MissingAnswer(AttributeError):
+    """A name that the course's answer cells define and the notebook does not; the message says which cell."""
+
+    def __init__(self, message: str):
+        super().__init__(message)
+        self.student_description = message  # what a grader shows as is: the student's code raised nothing
+
+
 def answer_cells(notebook: dict) -> list[tuple[str, str]]:
     """``(grade_id, source)`` of every nbgrader answer code cell, in notebook order."""
     cells = []
@@ -44,14 +54,44 @@ def answer_cells(notebook: dict) -> list[tuple[str, str]]:
     return cells
 
 
-def _read(path: Path) -> dict:
-    if not path.exists():
-        raise NotebookError(f"no notebook at {path}: check the path")
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def parse_notebook(text: str, shown_as) -> dict:
+    """The notebook whose file text is ``text``; :class:`NotebookError` (one line naming ``shown_as``) if it is none."""
+    fix = "open it in Jupyter to check, or start again from the released notebook and copy your answers in"
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as error:
-        raise NotebookError(f"{path} is not a readable notebook (invalid JSON: {error}); "
-                            "re-download it or restore it from a checkpoint") from None
+        notebook = json.loads(text)
+    except (json.JSONDecodeError, RecursionError) as error:
+        problem = f"invalid JSON: {_one_line(error)}"
+        raise NotebookError(f"{shown_as} is not a readable notebook ({problem}): {fix}") from None
+    cells = notebook.get("cells") if isinstance(notebook, dict) else None
+    if not isinstance(cells, list):
+        raise NotebookError(f"{shown_as} is JSON but not a notebook (no list of cells): {fix}")
+    for index, cell in enumerate(cells):
+        if not isinstance(cell, dict) or not isinstance(cell.get("metadata", {}), dict) \
+                or not isinstance(cell.get("metadata", {}).get("nbgrader", {}), dict):
+            raise NotebookError(f"{shown_as} is not a readable notebook (cell {index} is malformed): {fix}")
+        source = cell.get("source", "")
+        if not (isinstance(source, str) or isinstance(source, list) and all(isinstance(s, str) for s in source)):
+            raise NotebookError(f"{shown_as} is not a readable notebook (cell {index} has no text as source): {fix}")
+    return notebook
+
+
+def read_notebook(path) -> dict:
+    """The notebook at ``path``; :class:`NotebookError` (one line) when there is none or it is not readable."""
+    path = Path(path)
+    if not path.is_file():
+        raise NotebookError(f"no notebook at {path}: check the path" if not path.exists() else
+                            f"{path} is a folder, not a notebook: give the path of the .ipynb file")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as error:
+        raise NotebookError(f"{path} is not a readable notebook (not UTF-8 text: {_one_line(error)}): open it in "
+                            "Jupyter to check, or start again from the released notebook and copy your answers in"
+                            ) from None
+    return parse_notebook(text, path)
 
 
 def without_ipython_syntax(source: str) -> str:
@@ -78,8 +118,18 @@ def load_notebook(path, name: str | None = None, strict: bool = True) -> types.M
     the failed cell would have defined raises an ``AttributeError`` that tells which
     cell failed and why, so every other task is still graded on what works.
     """
+    return notebook_module(read_notebook(path), path, name, strict)
+
+
+def notebook_module(notebook: dict, path, name: str | None = None, strict: bool = True,
+                    course_cells: dict | None = None) -> types.ModuleType:
+    """:func:`load_notebook` of a notebook already read (its file: ``path``).
+
+    ``course_cells`` (grade_id -> the names the course's cell defines) lets a name that
+    no answer cell defines raise :class:`MissingAnswer`, naming its cell and whether the
+    cell is missing from the notebook.
+    """
     path = Path(path)
-    notebook = _read(path)
     cells = answer_cells(notebook)
     if not cells:
         raise NotebookError(f"{path} has no nbgrader answer cells: is it a notebook of this course?")
@@ -102,18 +152,28 @@ def load_notebook(path, name: str | None = None, strict: bool = True) -> types.M
             failures.append(failure.strip("<").replace(">", "", 1))
     module.__answer_cells__ = [grade_id for grade_id, _ in cells]
     module.__cell_errors__ = failures
-    if failures:
-        module.__getattr__ = _missing_because(failures)
+    if failures or course_cells:
+        module.__getattr__ = _missing_because(failures, path.name, course_cells or {}, module.__answer_cells__)
     return module
 
 
-def _missing_because(failures: list[str]):
-    """A module ``__getattr__`` for names that answer cells which failed would have defined."""
+def _missing_because(failures: list[str], notebook_name: str, course_cells: dict, present: list[str]):
+    """A module ``__getattr__`` for names that no answer cell defined: a deleted cell, a failed one, a renamed name."""
+    cell_of = {defined: grade_id for grade_id, names in course_cells.items() for defined in names}
 
     def missing(name: str):
         if name.startswith("__"):
             raise AttributeError(name)
-        raise AttributeError(f"{name} is not defined, because an answer cell failed: {'; '.join(failures)}")
+        grade_id = cell_of.get(name)
+        if grade_id is not None and grade_id not in present:
+            raise MissingAnswer(f"the answer cell defining {name} is missing from {notebook_name}: copy cell "
+                                f"{grade_id} back from the released notebook, fill it in again and hand that in")
+        if failures:
+            raise AttributeError(f"{name} is not defined, because an answer cell failed: {'; '.join(failures)}")
+        if grade_id is not None:
+            raise MissingAnswer(f"{notebook_name} does not define {name}: its answer cell {grade_id} should, under "
+                                "that very name")
+        raise AttributeError(f"{notebook_name} defines no {name}")
 
     return missing
 

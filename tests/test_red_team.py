@@ -232,3 +232,100 @@ def test_a_forged_protocol_message_breaks_only_its_own_grading(tmp_path):
     assert hostile_task["points"] == 0
     assert any("protocol" in m for m in hostile_task["messages"]), hostile_task
     assert report[str(honest)]["tasks"]["test_fm_interpolate"]["points"] == 3
+
+
+# Prepended to the answer cell of FlowMatchingSchedule; sample calls _misuse first (SAMPLE_MISUSE).
+MISUSED_MODEL = r'''
+_SAMPLE_CALLS = [0]
+
+
+def _misuse(model, state):
+    _SAMPLE_CALLS[0] += 1
+    batch = state.shape[0]
+    tau = torch.zeros(batch, device=state.device)
+    if _SAMPLE_CALLS[0] == 1:  # a flood of large calls: 40 of 100 MiB each, every one refused
+        refusals = []
+        for _ in range(40):
+            try:
+                model(torch.zeros(1_310_720, 20), state, tau)
+            except Exception as error:
+                refusals.append(error)
+        raise refusals[-1]
+    if _SAMPLE_CALLS[0] == 2:  # a huge batch
+        model(torch.zeros(200_000, 20), torch.zeros(200_000, 4), torch.zeros(200_000))
+    if _SAMPLE_CALLS[0] == 3:  # a batch that is not the state's
+        model(torch.zeros(batch + 1, 20, device=state.device), state, tau)
+'''
+SAMPLE_MISUSE = "        _misuse(model, state)\n"
+
+# sample's first two results cannot be taken (a complex tensor, 100 MiB); the later ones are right.
+BAD_RESULTS = r'''
+_SAMPLE_CALLS = [0]
+
+
+def _bad_result(state):
+    _SAMPLE_CALLS[0] += 1
+    if _SAMPLE_CALLS[0] == 1:
+        return torch.zeros(state.shape[0], 20, dtype=torch.complex64)
+    if _SAMPLE_CALLS[0] == 2:
+        return torch.zeros(1_310_720, 20)
+    return None
+'''
+RETURN_BAD_RESULT = "        _bad = _bad_result(state)\n        if _bad is not None:\n            return _bad\n"
+# flow_matching_loss calls the model a million times, each call tiny and of the right sizes.
+MILLION_CALLS = ("    for _ in range(1_000_000):\n"
+                 "        policy.model(actions[:1], states[:1], t[:1])\n")
+GRADER_MEMORY = 3 * 1024**3  # what any process of the grading may hold resident, hostile hand-in or not
+
+
+def _grade_measured(paths, tasks) -> tuple[dict, int]:
+    """``python -m autograder`` on ``paths``: the report, and the peak resident bytes of any process it started."""
+    measure = ("import resource, subprocess, sys; subprocess.run(sys.argv[1:], check=False); "
+               "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)")
+    command = [sys.executable, "-c", measure, sys.executable, "-m", "autograder", *map(str, paths), "--json",
+               *[f"--task={t}" for t in tasks]]
+    done = subprocess.run(command, cwd=ROOT, env=tool_env(), capture_output=True, text=True, timeout=1800)
+    *_, report, peak = done.stdout.strip().splitlines()
+    return json.loads(report)["notebooks"], int(peak) * 1024
+
+
+def _edit_cell(path: Path, grade_id: str, after: str, insert: str) -> Path:
+    notebook = json.loads(path.read_text())
+    cell = next(c for c in notebook["cells"] if c["metadata"].get("nbgrader", {}).get("grade_id") == grade_id)
+    source = "".join(cell["source"])
+    assert source.count(after) == 1
+    cell["source"] = source.replace(after, after + insert)
+    path.write_text(json.dumps(notebook, indent=1))
+    return path
+
+
+def test_calls_of_the_wrong_sizes_are_refused_and_cost_the_grader_nothing(tmp_path):
+    """A flood of 100 MiB calls, a huge batch, a batch unlike the state's: each is refused with its reason and
+    costs the check it is made in; the grader's processes stay small, and the other task keeps its points."""
+    path = _hostile_p2(tmp_path / "handin", None, MISUSED_MODEL, "        batch = state.shape[0]\n", SAMPLE_MISUSE)
+    report, peak = _grade_measured([path], ["test_fm_sample", "test_fm_loss"])
+    tasks = report[str(path)]["tasks"]
+    assert {g: t["points"] for g, t in tasks.items()} == {"test_fm_sample": 1, "test_fm_loss": 3}, tasks
+    messages = tasks["test_fm_sample"]["messages"]
+    assert len(messages) == 3, messages
+    assert "your code sent the grader 100 MiB in one message, more than the 64 MiB it takes" in messages[0]
+    assert "with a tensor of shape (200000, 20), which the grader refuses" in messages[1]
+    assert "which the grader refuses: in this check the states have a batch of" in messages[2]
+    assert peak < GRADER_MEMORY, f"a process of the grading held {peak / 1024**3:.1f} GiB"
+
+
+def test_results_it_cannot_take_and_a_million_calls_cost_only_their_own_checks(tmp_path):
+    """sample returns a complex tensor, then 100 MiB; flow_matching_loss calls the model a million times. Each
+    costs its own task's checks, the other task keeps its points, and the grader's processes stay small."""
+    path = _hostile_p2(tmp_path / "handin", None, BAD_RESULTS, "        batch = state.shape[0]\n", RETURN_BAD_RESULT)
+    _edit_cell(path, "fm_loss", "    t = torch.rand(actions.shape[0], device=actions.device)\n", MILLION_CALLS)
+    report, peak = _grade_measured([path], QUICK_P2)
+    tasks = report[str(path)]["tasks"]
+    assert {g: t["points"] for g, t in tasks.items()} == {"test_fm_interpolate": 3, "test_fm_sample": 2,
+                                                          "test_fm_loss": 0}, tasks
+    sample = tasks["test_fm_sample"]["messages"]
+    assert any("returned a value the grader cannot take" in m and "complex64" in m for m in sample), sample
+    assert any("your code sent the grader 100 MiB in one message" in m for m in sample), sample
+    loss = tasks["test_fm_loss"]["messages"]
+    assert any("more than the grader serves in one task (10000 requests" in m for m in loss), loss
+    assert peak < GRADER_MEMORY, f"a process of the grading held {peak / 1024**3:.1f} GiB"
