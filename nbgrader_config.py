@@ -44,8 +44,15 @@ c.Execute.allow_errors = True
 # ScoreFromHiddenChecks), never from what the kernel left there.
 from autograder.nbgrader_execute import RestartingExecute  # noqa: E402
 from autograder.nbgrader_points import ScoreFromHiddenChecks, StartHiddenChecks  # noqa: E402
+from autograder.nbgrader_repair import RepairStructure  # noqa: E402
 from nbgrader.preprocessors import (  # noqa: E402
-    AssignLatePenalties, CheckCellMetadata, IgnorePattern, LimitOutput, SaveAutoGrades)
+    AssignLatePenalties, CheckCellMetadata, ClearOutput, DeduplicateIds, IgnorePattern, LimitOutput, OverwriteCells,
+    OverwriteKernelspec, SaveAutoGrades)
+
+# A hand-in's nbgrader structure is first brought back to the release's (a copied cell, metadata an editor
+# dropped, a deleted or moved cell): stock nbgrader refuses such a notebook or grades its answers as missing.
+c.Autograde.sanitize_preprocessors = [RepairStructure, ClearOutput, DeduplicateIds, OverwriteKernelspec,
+                                      OverwriteCells, CheckCellMetadata]
 
 c.Autograde.autograde_preprocessors = [StartHiddenChecks, RestartingExecute, IgnorePattern, ScoreFromHiddenChecks,
                                        LimitOutput, SaveAutoGrades, AssignLatePenalties, CheckCellMetadata]

@@ -79,15 +79,39 @@ def make_course(folder: Path, db_url: str | None = None) -> None:
     make_course_folder(folder, db_url=db_url)
 
 
-def hand_in(folder: Path, student: str, notebooks: dict[str, Path], db_url: str | None = None) -> None:
-    """Put a student's notebooks where nbgrader collects them and add the student to the gradebook."""
+def hand_in(folder: Path, student: str, notebooks: dict[str, Path], db_url: str | None = None) -> list[str]:
+    """Put a student's notebooks where nbgrader collects them and add the student to the gradebook.
+
+    ``notebooks``: course notebook name -> the file handed in. A file whose own name is
+    none of the course's (``p1_behaviour_cloning (1).ipynb``) is recognised by its
+    content; what was renamed is returned, a line each.
+    """
     database = ["--db", db_url] if db_url else []
     _checked(nbgrader(folder, "db", "student", "add", student, *database), "db student add")
     target = folder / "submitted" / student / ASSIGNMENT
     target.mkdir(parents=True, exist_ok=True)
+    notes = []
     for name, path in notebooks.items():
+        name, note = _course_name(Path(path), name)
+        if note:
+            notes.append(note)
         shutil.copy(path, target / name)
     (target / "timestamp.txt").write_text("2026-12-01 12:00:00.000000 UTC")
+    return notes
+
+
+def _course_name(path: Path, name: str) -> tuple[str, str | None]:
+    """The course notebook name a hand-in is graded under, and a line saying so where its own name differs."""
+    if path.name in NOTEBOOKS:
+        return path.name, None
+    from autograder.repair import which_notebook
+
+    try:
+        found = which_notebook(json.loads(path.read_text(encoding="utf-8")))
+    except (OSError, ValueError):
+        found = None
+    found = found or name
+    return found, f"'{path.name}' was handed in; by its content it is {found}, and graded as that"
 
 
 def demo_notebook(kind: str, name: str, scratch: Path) -> Path:
@@ -146,8 +170,9 @@ def notes_from(done: subprocess.CompletedProcess) -> list[str]:
         notes.append(f"{UNGRADED}autograde exited with status {done.returncode}")
     for line in (done.stdout + done.stderr).splitlines():
         lowered = line.lower()
-        if "| ERROR]" in line or ("| WARNING]" in line and ("timeout" in lowered or "kernel" in lowered)):
-            notes.append(line.split("]", 1)[-1].strip()[:200])
+        if "| ERROR]" in line or ("| WARNING]" in line and ("timeout" in lowered or "kernel" in lowered
+                                                         or "repaired" in lowered)):
+            notes.append(line.split("]", 1)[-1].strip()[:400])
     return list(dict.fromkeys(notes))
 
 
@@ -184,9 +209,13 @@ def run_class(folder: Path, students: dict[str, dict[str, str]], feedback: bool 
     folder = folder.resolve()
     make_course(folder)
     scratch = folder / "scratch"
+    renamed = {}
     for student, kinds in students.items():
-        hand_in(folder, student, {name: demo_notebook(kind, name, scratch) for name, kind in kinds.items()})
+        renamed[student] = hand_in(folder, student,
+                                   {name: demo_notebook(kind, name, scratch) for name, kind in kinds.items()})
     attention = autograde(folder, list(students), cell_timeout=cell_timeout, rerun=rerun)
+    for student, notes in renamed.items():
+        attention[student] = notes + attention.get(student, [])
     if feedback:
         done = nbgrader(folder, "generate_feedback", ASSIGNMENT, "--force")
         if done.returncode != 0:

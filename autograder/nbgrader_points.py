@@ -46,6 +46,7 @@ from traitlets import Bool
 
 from autograder.kernel_sandbox import note_if_unsandboxed
 from autograder.nbgrader_execute import kernel_rerun
+from autograder.repair import release_notebook, repair
 from autograder.repo import tool_env
 from autograder.tasks import TASKS, tasks_of
 from flappy.demos import cache_path, prepare_demos
@@ -140,8 +141,8 @@ class StartHiddenChecks(Preprocessor):
         for other in _graded_notebooks_after(name):
             if (student, other) in _EARLY or not (handed_in / other).is_file():
                 continue
-            try:
-                nb = nbformat.read(str(handed_in / other), as_version=4)
+            try:  # repaired as nbgrader's first step will repair it (autograder.nbgrader_repair)
+                nb = repair(nbformat.read(str(handed_in / other), as_version=4), release_notebook(other)).notebook
             except Exception as error:  # nbgrader reports an unreadable notebook when it gets there
                 self.log.info("Not starting the checks of %s early: %s", other, error)
                 continue

@@ -1,0 +1,98 @@
+"""Broken hand-ins (autograder/broken_handins.py): repaired, graded to the point, and told what was repaired."""
+
+from __future__ import annotations
+
+import json
+
+import nbformat
+import pytest
+
+from autograder.broken_handins import BROKEN, BROKEN_HANDINS, FULL
+from autograder.repair import Unrecognised, release_notebook, repair, which_notebook
+from autograder.repo import ASSIGNMENT, RELEASE_DIR, SOURCE_DIR
+from autograder.repo import P1_NOTEBOOK as P1
+from autograder.repo import P2_NOTEBOOK as P2
+
+
+def _repaired(entry):
+    return repair(nbformat.reads(json.dumps(entry.notebook()), as_version=4), release_notebook(P1))
+
+
+def _structure(nb) -> list[tuple]:
+    """The nbgrader cells of ``nb``: (grade id, type, metadata), in order."""
+    return [(c.metadata["nbgrader"]["grade_id"], c.cell_type, json.dumps(c.metadata["nbgrader"], sort_keys=True))
+            for c in nb.cells if c.metadata.get("nbgrader")]
+
+
+@pytest.mark.parametrize("entry", BROKEN_HANDINS, ids=lambda e: e.name)
+def test_each_broken_hand_in_gets_the_release_structure_and_is_told_what_was_repaired(entry):
+    repaired = _repaired(entry)
+    release = release_notebook(P1)
+    wanted = [g for g, *_ in _structure(release)]
+    found = _structure(repaired.notebook)
+    assert len({g for g, *_ in found}) == len(found), "a grade id twice"
+    assert [g for g, *_ in found] == [g for g in wanted if g not in repaired.missing] or entry.name == "inserted_cells"
+    by_id = {g: rest for g, *rest in _structure(release)}
+    assert all(by_id[g] == rest for g, *rest in found), "metadata that is not the release's"
+    nbformat.validate(repaired.notebook)
+    said = " ".join(repaired.repairs)
+    if entry.name not in ("inserted_cells", "renamed"):
+        assert entry.feedback.split(":")[0] in said or entry.feedback in said, repaired.repairs
+
+
+def test_the_last_copy_of_an_answer_cell_is_graded_as_the_kernel_runs_it():
+    nb = BROKEN["copied_answer_cell"].notebook()
+    first = next(i for i, c in enumerate(nb["cells"]) if c["metadata"].get("nbgrader", {}).get("grade_id") == "bc_policy")
+    nb["cells"][first + 1]["source"] = "class BCPolicy(nn.Module):\n    pass  # my second try\n"
+    repaired = repair(nbformat.reads(json.dumps(nb), as_version=4), release_notebook(P1))
+    answers = [c for c in repaired.notebook.cells if c.metadata.get("nbgrader", {}).get("grade_id") == "bc_policy"]
+    assert len(answers) == 1 and "my second try" in answers[0].source
+
+
+def test_a_notebook_is_recognised_by_its_content_and_a_foreign_one_is_not():
+    for name in (P1, P2):
+        for folder in (RELEASE_DIR, SOURCE_DIR):
+            nb = nbformat.read(str(folder / name), as_version=4)
+            assert which_notebook(nb) == name
+            for cell in nb.cells:
+                cell.metadata.pop("nbgrader", None)
+            assert which_notebook(nb) == name
+    foreign = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell("print('homework of another course')")])
+    assert which_notebook(foreign) is None
+    with pytest.raises(Unrecognised):
+        repair(foreign, release_notebook(P1))
+
+
+def test_repair_never_takes_points_or_locks_from_the_hand_in():
+    nb = json.loads((RELEASE_DIR / P1).read_text())
+    for cell in nb["cells"]:
+        meta = cell["metadata"].get("nbgrader", {})
+        if meta:
+            meta.update(points=99, locked=False, checksum="forged")
+    repaired = repair(nbformat.reads(json.dumps(nb), as_version=4), release_notebook(P1))
+    assert _structure(repaired.notebook) == _structure(release_notebook(P1))
+
+
+@pytest.mark.slow
+def test_every_broken_hand_in_gets_its_points_through_nbgrader_and_its_feedback_says_what_was_repaired(tmp_path,
+                                                                                                  monkeypatch):
+    import autograder.classroom as classroom
+
+    files = {entry.name: entry.write(tmp_path / "handins" / entry.name) for entry in BROKEN_HANDINS}
+    original = classroom.demo_notebook
+    monkeypatch.setattr(classroom, "demo_notebook",
+                        lambda kind, name, scratch: files[kind] if kind in files else original(kind, name, scratch))
+    course = tmp_path / "course"
+    students = {entry.name.replace("_", "-"): {P1: entry.name} for entry in BROKEN_HANDINS}
+    reports = {r.name: r for r in classroom.run_class(course, students)}
+    for entry in BROKEN_HANDINS:
+        student = entry.name.replace("_", "-")
+        report = reports[student]
+        assert {g: report.scores[g] for g in FULL} == entry.points, (entry.name, report)
+        assert not any(note.startswith(classroom.UNGRADED) for note in report.attention), report.attention
+        graded = json.loads((course / "autograded" / student / ASSIGNMENT / P1).read_text())
+        said = json.dumps(graded)
+        assert entry.feedback in said, (entry.name, [c["source"] for c in graded["cells"][:2]])
+        assert (course / "feedback" / student / ASSIGNMENT / P1.replace(".ipynb", ".html")).exists()
+    assert any("Repaired the nbgrader structure" in n for n in reports["stripped-metadata"].attention)
+    assert any("graded as that" in n for n in reports["renamed"].attention)
