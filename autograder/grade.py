@@ -67,7 +67,8 @@ def _limit_the_harness(pid: int, cpu_seconds: int) -> None:
     """Memory and CPU limits of a harness process, set from outside it (no code runs in the child first)."""
     try:
         _, hard = resource.prlimit(pid, resource.RLIMIT_AS)
-        resource.prlimit(pid, resource.RLIMIT_AS, (min(HARNESS_MEMORY, hard), hard))
+        soft = HARNESS_MEMORY if hard == resource.RLIM_INFINITY else min(HARNESS_MEMORY, hard)
+        resource.prlimit(pid, resource.RLIMIT_AS, (soft, hard))
         resource.prlimit(pid, resource.RLIMIT_CPU, (cpu_seconds, cpu_seconds + 5))
         resource.prlimit(pid, resource.RLIMIT_CORE, (0, 0))  # a harness at its limit leaves no gigabyte behind
     except ProcessLookupError:
