@@ -10,7 +10,8 @@ names it; without it the notebook is looked for by its name in the working folde
 the folders just below it.
 
 With ``--json`` the last line printed is one JSON object with the keys
-``method, env, episodes, seed, mean, std, lengths``.
+``method, env, episodes, seed, mean, std, lengths``. torch computes with the notebooks'
+thread count (:mod:`flappy.threads`).
 """
 
 from __future__ import annotations

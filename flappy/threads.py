@@ -1,11 +1,11 @@
 """How many threads torch computes with in the course: one, chosen here for every notebook and the CLI.
 
 The course's networks are small (a 3-layer MLP, a U-Net of about 230 000 weights at
-batch 256). On a quiet 2-core machine a second thread speeds their training up by little;
+batch 256). On a 2-core machine left alone a second thread speeds their training up by little;
 beside one busy process (a browser, a second notebook) torch's default of one thread per
 core oversubscribes the cores and training slows down several times over
-(``benchmarks/RESULTS.md``, "Threads"). One thread is also what the grader computes with,
-so a notebook trains the same weights as the grader's copy does.
+(``benchmarks/RESULTS.md``, "Threads"). One thread is also the grader's count, so a
+notebook's float sums come out in the order of the grader's.
 """
 
 from __future__ import annotations
