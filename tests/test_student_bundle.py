@@ -234,7 +234,11 @@ def test_the_bundle_installs_in_a_fresh_environment_and_p1_runs_there(bundle, tm
     # Nothing of the kit: no PYTHONPATH, no working folder inside it, a home of its own.
     env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path / "home"), "MPLBACKEND": "Agg",
            "FLAPPY_CACHE_DIR": str(tmp_path / "cache"), "OMP_NUM_THREADS": "1",
-           "PIP_DISABLE_PIP_VERSION_CHECK": "1"}
+           "PIP_DISABLE_PIP_VERSION_CHECK": "1",
+           # The machine's own package sources (a wheel folder, a mirror), where it names them: torch's
+           # CPU build comes from PyTorch's index or from there.
+           **{name: os.environ[name] for name in ("PIP_FIND_LINKS", "PIP_INDEX_URL", "PIP_EXTRA_INDEX_URL",
+                                                  "PIP_CERT", "PIP_RETRIES") if name in os.environ}}
     base_python = getattr(sys, "_base_executable", sys.executable)
     subprocess.run([base_python, "-m", "venv", ".venv"], cwd=home, env=env, check=True)
     python = home / ".venv" / "bin" / "python"
@@ -269,6 +273,7 @@ def test_the_bundle_installs_in_a_fresh_environment_and_p1_runs_there(bundle, tm
     disabled = re.sub(r"\x1b\[[0-9;]*m", "", lab.stdout + lab.stderr).partition("Disabled extensions:")[2]
     for plugin in ("formgrader", "create-assignment", "assignment-list", "course-list"):
         assert f"@jupyter/nbgrader:{plugin}" in disabled, lab.stdout + lab.stderr
+    assert "@jupyterlab/apputils-extension:announcements" in disabled, "JupyterLab asks nothing about news"
 
     untouched = run("-m", "nbgrader", "validate", f"hw1/{P1_NOTEBOOK}")
     assert "VALIDATION FAILED" in untouched.stdout and 'run_checks("test_bc_policy"' in untouched.stdout, (
