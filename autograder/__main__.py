@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from autograder.grade import grade_notebook, require_sandbox
+from autograder.grade import grade_hand_in, require_sandbox
 from autograder.sandbox import SandboxUnavailable, unsandboxed
 
 
@@ -25,20 +25,22 @@ def main(argv=None) -> int:
     report, status = {}, 0
     for path in args.notebooks:
         try:
-            results = grade_notebook(path, args.task)
+            hand_in, results = grade_hand_in(path, args.task)
         except ValueError as error:
             print(f"error: {error}", file=sys.stderr)
             status = 1
             continue
         total = sum(r.points for r in results.values())
         max_total = sum(r.max_points for r in results.values())
-        print(f"{path}: {total:g} / {max_total:g}")
+        print(f"{path}: {total:g} / {max_total:g}" + ("" if hand_in.name == path.name else f" (as {hand_in.name})"))
+        for repair in hand_in.repairs:
+            print(f"  repaired: {repair}")
         for grade_id, result in results.items():
             print(f"  {grade_id:22s} {result.points:g} / {result.max_points:g}")
             for message in result.messages:
                 print(f"      - {message}")
         report[str(path)] = {"tasks": {g: r.as_dict() for g, r in results.items()}, "total": total,
-                             "max_total": max_total}
+                             "max_total": max_total, "graded_as": hand_in.name, "repairs": hand_in.repairs}
     if args.json:
         print(json.dumps({"notebooks": report, "sandboxed": not unsandboxed()}))
     return status

@@ -22,11 +22,16 @@ import signal
 import subprocess
 import sys
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import nbformat
+
 from autograder import sandbox
 from autograder.harness import course_answer_cells
+from autograder.repair import Unrecognised, release_notebook, repair, which_notebook
 from autograder.repo import tool_env
 from autograder.tasks import CHECKS_DIR, TASKS, Task, tasks_of
 from autograder.thresholds import GRADER_THREADS
@@ -49,18 +54,77 @@ def harness_cpu_seconds(task: Task) -> int:
     return task.cpu_seconds + HARNESS_CPU_MARGIN
 
 
-def check_hand_in(notebook: Path) -> None:
-    """Raise :class:`HandInError` unless ``notebook`` is a readable notebook with answer cells of this course."""
+def check_hand_in(notebook: Path, shown_as: Path | None = None) -> None:
+    """Raise :class:`HandInError` unless ``notebook`` is a readable notebook with answer cells of this course.
+
+    ``shown_as``: the student's file that ``notebook`` was prepared from, named in the message.
+    """
     notebook = Path(notebook)
+    shown = shown_as or notebook
     try:
         cells = {grade_id for grade_id, _ in answer_cells(read_notebook(notebook))}
     except NotebookError as problem:
         raise HandInError(str(problem)) from None
-    expected = course_answer_cells(notebook.name)
-    if not cells & set(expected):
-        raise HandInError(f"{notebook} has none of the answer cells of this course's {notebook.name} "
-                          f"({', '.join(expected)}): it is another notebook; hand in the course's {notebook.name} "
-                          "with your answers in its answer cells")
+    if not cells & set(course_answer_cells(notebook.name)):
+        raise _another_notebook(shown, notebook.name)
+
+
+def _another_notebook(shown: Path, name: str) -> HandInError:
+    expected = course_answer_cells(name)
+    return HandInError(f"{shown} has none of the answer cells of this course's {name} ({', '.join(expected)}): it is "
+                       f"another notebook; hand in the course's {name} with your answers in its answer cells")
+
+
+@dataclass
+class HandIn:
+    """A hand-in ready to grade: a repaired copy named as the course's notebook, and what was repaired."""
+
+    shown_as: Path  # the student's file
+    name: str  # the course notebook it is graded as
+    path: Path  # the copy the checks read
+    repairs: list = field(default_factory=list)
+
+
+def _not_of_this_course(notebook: Path) -> ValueError:
+    known = sorted({t.notebook for t in TASKS.values()})
+    return ValueError(f"{notebook.name} is not a graded notebook of this course: expected one of {known}")
+
+
+@contextmanager
+def prepared_hand_in(notebook: Path) -> Iterator[HandIn]:
+    """The hand-in at ``notebook``, recognised and repaired (:mod:`autograder.repair`) as nbgrader's first step does.
+
+    A file under another name is recognised by its content. Raises :class:`HandInError`
+    (one line) for a hand-in that cannot be graded at all, and ``ValueError`` for a file
+    that is none of the course's notebooks, before any process starts.
+    """
+    notebook = Path(notebook)
+    if not notebook.exists():
+        raise HandInError(f"no notebook at {notebook}: check the path of the hand-in")
+    named = bool(tasks_of(notebook.name))
+    try:
+        handed_in = read_notebook(notebook)
+    except NotebookError as problem:
+        if not named:
+            raise _not_of_this_course(notebook) from None
+        raise HandInError(str(problem)) from None
+    name = notebook.name if named else which_notebook(handed_in)
+    if name is None:
+        raise _not_of_this_course(notebook)
+    repairs = [] if named else [f"'{notebook.name}' was graded as {name}, which its content is"]
+    try:
+        repaired = repair(handed_in, release_notebook(name))
+    except Unrecognised:
+        raise _another_notebook(notebook, name) from None
+    except Exception as problem:  # JSON that nbformat cannot take as a notebook
+        raise HandInError(f"{notebook} is not a notebook Jupyter can open ({type(problem).__name__}): open it in "
+                          "Jupyter to check, or start again from the released notebook and copy your answers in") \
+            from None
+    with tempfile.TemporaryDirectory(prefix="hand-in-") as tmp:
+        path = Path(tmp) / name
+        nbformat.write(repaired.notebook, str(path))
+        check_hand_in(path, shown_as=notebook)
+        yield HandIn(notebook, name, path, repairs + repaired.repairs)
 
 
 def _limit_the_harness(pid: int, cpu_seconds: int) -> None:
@@ -99,8 +163,8 @@ def grade_task(task: Task, notebook: Path) -> TaskResult:
     Raises :class:`HandInError` for a hand-in that cannot be graded at all.
     """
     require_sandbox()
-    check_hand_in(notebook)
-    return _run_checks(task, Path(notebook).resolve())
+    with prepared_hand_in(notebook) as hand_in:
+        return _run_checks(task, hand_in.path)
 
 
 def _run_checks(task: Task, notebook: Path) -> TaskResult:
@@ -165,18 +229,20 @@ def require_sandbox() -> None:
 
 
 def grade_notebook(notebook: Path, only: list[str] | None = None) -> dict[str, TaskResult]:
-    """Every task of the notebook (found by its file name), or just the ``only`` ones.
+    """Every task of the notebook, or just the ``only`` ones; see :func:`grade_hand_in`."""
+    return grade_hand_in(notebook, only)[1]
 
-    Raises :class:`HandInError` (a ``ValueError``) before any task starts when the
-    hand-in cannot be graded at all, ``ValueError`` for a file name of no graded notebook.
+
+def grade_hand_in(notebook: Path, only: list[str] | None = None) -> tuple[HandIn, dict[str, TaskResult]]:
+    """``(hand-in, {grade_id: TaskResult})``: every task of the notebook, or just the ``only`` ones.
+
+    The notebook is recognised and repaired first (:func:`prepared_hand_in`), which raises
+    :class:`HandInError` (a ``ValueError``) before any task starts when the hand-in cannot
+    be graded at all, ``ValueError`` for a file that is none of the course's notebooks.
     """
-    notebook = Path(notebook)
-    if not notebook.exists():
-        raise HandInError(f"no notebook at {notebook}: check the path of the hand-in")
-    tasks = [t for t in tasks_of(notebook.name) if not only or t.grade_id in only]
-    if not tasks:
-        known = sorted({t.notebook for t in TASKS.values()})
-        raise ValueError(f"{notebook.name} is not a graded notebook of this course: expected one of {known}")
-    require_sandbox()
-    check_hand_in(notebook)
-    return {task.grade_id: _run_checks(task, notebook.resolve()) for task in tasks}
+    with prepared_hand_in(notebook) as hand_in:
+        tasks = [t for t in tasks_of(hand_in.name) if not only or t.grade_id in only]
+        if not tasks:
+            raise _not_of_this_course(Path(notebook))
+        require_sandbox()
+        return hand_in, {task.grade_id: _run_checks(task, hand_in.path.resolve()) for task in tasks}

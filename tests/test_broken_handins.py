@@ -96,3 +96,20 @@ def test_every_broken_hand_in_gets_its_points_through_nbgrader_and_its_feedback_
         assert (course / "feedback" / student / ASSIGNMENT / P1.replace(".ipynb", ".html")).exists()
     assert any("Repaired the nbgrader structure" in n for n in reports["stripped-metadata"].attention)
     assert any("graded as that" in n for n in reports["renamed"].attention)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("entry", BROKEN_HANDINS, ids=lambda e: e.name)
+def test_every_broken_hand_in_gets_its_points_through_the_standalone_grader(entry, tmp_path):
+    """``python -m autograder`` reads the same repaired answers as nbgrader (the end-to-end task shares the
+    answer key's outcome wherever the repaired answers are the answer key's)."""
+    from autograder.grade import grade_hand_in
+
+    hand_in, results = grade_hand_in(entry.write(tmp_path))
+    assert hand_in.name == P1
+    assert {g: r.points for g, r in results.items()} == entry.points, (entry.name, hand_in.repairs)
+    said = " ".join(hand_in.repairs + [m for r in results.values() for m in r.messages])
+    if entry.name == "renamed":
+        assert "was graded as p1_behaviour_cloning.ipynb" in said
+    elif entry.name != "inserted_cells":
+        assert entry.feedback.split(":")[0] in said, said

@@ -105,7 +105,8 @@ def test_a_missing_hand_in_does_not_stop_the_others(tmp_path, capsys, monkeypatc
     present = SOURCE_DIR / P2
     assert main([str(tmp_path / P2), str(present), "--task", "test_fm_sample"]) != 0
     out, err = capsys.readouterr()
-    assert graded == [present.resolve()] and f"{present}: 4 / 4" in out
+    # one hand-in graded: its repaired copy, named as the course's notebook
+    assert [path.name for path in graded] == [present.name] and f"{present}: 4 / 4" in out
     assert len(err.splitlines()) == 1 and str(tmp_path / P2) in err
 
 
