@@ -139,8 +139,9 @@ def _collect(mode: str, n_episodes: int, seed: int, rule: str, progress: bool) -
     obs = [env.reset(seed=s)[0] for env, s in zip(envs, episode_seeds(seed, n_episodes, salt=DEMO_SALT))]
     live = list(range(n_episodes))
     # The episodes run side by side, so the bar counts the step they have all reached.
-    with progress_bar(MAX_STEPS, f"collecting {n_episodes} {mode} demonstrations", enabled=progress,
-                      finished=_episodes(n_episodes)) as bar:
+    expert_kind = "" if rule == "random" else f" of the {rule}-gap expert"
+    what = f"{n_episodes} {mode} demonstration{'' if n_episodes == 1 else 's'}{expert_kind}"
+    with progress_bar(MAX_STEPS, f"collecting {what}", enabled=progress, finished=_episodes(n_episodes)) as bar:
         while live:
             chunks = expert.plan_batch([envs[i] for i in live])
             still = []

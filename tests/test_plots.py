@@ -250,9 +250,12 @@ def test_evaluation_and_collection_say_how_many_episodes(notebook_lines, midpoin
     from flappy.demos import collect_demos
 
     collect_demos("hard", n_episodes=3, seed=5, cache=False)
+    collect_demos("hard", n_episodes=1, seed=5, rule="upper", cache=False)
     evaluate(midpoint_policy, "hard", n_episodes=4, seed=0)
     assert [re.sub(r"in [0-9.]+ s", "in T s", line) for line in notebook_lines] == [
-        "collecting 3 hard demonstrations: 3 episodes in T s", "evaluating on hard: 4 episodes in T s"]
+        "collecting 3 hard demonstrations: 3 episodes in T s",
+        "collecting 1 hard demonstration of the upper-gap expert: 1 episode in T s",
+        "evaluating on hard: 4 episodes in T s"]
 
 
 def test_training_says_its_steps_and_where_it_stopped(notebook_lines):
