@@ -51,7 +51,7 @@ from autograder.repo import tool_env
 from autograder.tasks import TASKS, tasks_of
 from flappy.demos import cache_path, prepare_demos
 from flappy.notebook_loader import answer_cells
-from flappy.recipes import LESSON_DEMOS
+from flappy.recipes import BEFORE_THE_STUDIES_DEMOS, LESSON_DEMOS
 
 _KEY = "autograder_hidden_checks"
 
@@ -117,12 +117,13 @@ class StartHiddenChecks(Preprocessor):
         for key in [key for key in _EARLY if key[0] != student]:
             _discard(_EARLY.pop(key))
         try:
-            # Only a kernel reads them all; without one the checks collect (and cache) the few they use.
-            if kernel_rerun(self.config) != "none":
-                if not all(cache_path(*spec).exists() for spec in LESSON_DEMOS):
-                    self.log.info("Collecting the notebooks' demonstrations into the grader's cache (once per "
-                                  "machine)")
-                prepare_demos(LESSON_DEMOS, progress=False)
+            # Only a kernel reads them, and only one that runs the studies reads them all; without a kernel
+            # the checks collect (and cache) the few they use.
+            rerun = kernel_rerun(self.config)
+            needed = {"none": (), "all_but_studies": BEFORE_THE_STUDIES_DEMOS}.get(rerun, LESSON_DEMOS)
+            if not all(cache_path(*spec).exists() for spec in needed):
+                self.log.info("Collecting the notebooks' demonstrations into the grader's cache (once per machine)")
+            prepare_demos(needed, progress=False)
         except OSError as error:  # the kernel then collects what it needs itself: slower, not wrong
             self.log.warning("Could not put the notebooks' demonstrations in the grader's cache: %s", error)
         early = _EARLY.pop((student, name), None)

@@ -30,6 +30,8 @@ LESSON_DEMOS = (
     *(("hard", n, DEMO_SEED, "random") for n in DATA_STUDY_EPISODES),
     ("hard", DEMO_EPISODES, DEMO_SEED, "upper"),
 )
+# Those the cells before the studies at the end of each notebook collect; the studies collect the rest.
+BEFORE_THE_STUDIES_DEMOS = LESSON_DEMOS[:2]
 
 
 def _require(defs, *names: str) -> None:

@@ -25,6 +25,7 @@ LONGEST_FIRST = [
     "test_an_attacking_hand_in_gets_its_points_and_touches_nothing",
     "test_the_bundle_installs_in_a_fresh_environment_and_p1_runs_there",
     "test_the_default_no_rerun_grades_the_answer_key_fully_and_its_feedback_shows_the_grader",
+    "test_every_broken_hand_in_gets_its_points_through_nbgrader_and_its_feedback_says_what_was_repaired",
     "test_rerun_all_runs_every_cell_and_grades_the_same",
     "test_points_come_from_the_grader_whatever_the_kernel_does_to_the_graded_cells",
     "test_a_hanging_cell_and_a_dead_kernel_cost_only_their_own_cells",

@@ -7,7 +7,7 @@ import json
 import nbformat
 import pytest
 
-from autograder.broken_handins import BROKEN, BROKEN_HANDINS, FULL
+from autograder.broken_handins import ANSWER_KEY, BROKEN, BROKEN_HANDINS, FULL
 from autograder.repair import Unrecognised, release_notebook, repair, which_notebook
 from autograder.repo import ASSIGNMENT, RELEASE_DIR, SOURCE_DIR
 from autograder.repo import P1_NOTEBOOK as P1
@@ -73,19 +73,24 @@ def test_repair_never_takes_points_or_locks_from_the_hand_in():
     assert _structure(repaired.notebook) == _structure(release_notebook(P1))
 
 
+# Two classes of five, so that two test workers share the work.
+CLASSES = [BROKEN_HANDINS[::2], BROKEN_HANDINS[1::2]]
+
+
 @pytest.mark.slow
-def test_every_broken_hand_in_gets_its_points_through_nbgrader_and_its_feedback_says_what_was_repaired(tmp_path,
-                                                                                                  monkeypatch):
+@pytest.mark.parametrize("entries", CLASSES, ids=["first-class", "second-class"])
+def test_every_broken_hand_in_gets_its_points_through_nbgrader_and_its_feedback_says_what_was_repaired(
+        entries, tmp_path, monkeypatch):
     import autograder.classroom as classroom
 
-    files = {entry.name: entry.write(tmp_path / "handins" / entry.name) for entry in BROKEN_HANDINS}
+    files = {entry.name: entry.write(tmp_path / "handins" / entry.name) for entry in entries}
     original = classroom.demo_notebook
     monkeypatch.setattr(classroom, "demo_notebook",
                         lambda kind, name, scratch: files[kind] if kind in files else original(kind, name, scratch))
     course = tmp_path / "course"
-    students = {entry.name.replace("_", "-"): {P1: entry.name} for entry in BROKEN_HANDINS}
+    students = {entry.name.replace("_", "-"): {P1: entry.name} for entry in entries}
     reports = {r.name: r for r in classroom.run_class(course, students)}
-    for entry in BROKEN_HANDINS:
+    for entry in entries:
         student = entry.name.replace("_", "-")
         report = reports[student]
         assert {g: report.scores[g] for g in FULL} == entry.points, (entry.name, report)
@@ -94,22 +99,43 @@ def test_every_broken_hand_in_gets_its_points_through_nbgrader_and_its_feedback_
         said = json.dumps(graded)
         assert entry.feedback in said, (entry.name, [c["source"] for c in graded["cells"][:2]])
         assert (course / "feedback" / student / ASSIGNMENT / P1.replace(".ipynb", ".html")).exists()
-    assert any("Repaired the nbgrader structure" in n for n in reports["stripped-metadata"].attention)
-    assert any("graded as that" in n for n in reports["renamed"].attention)
+        if entry.name == "renamed":
+            assert any("graded as that" in n for n in report.attention), report.attention
+        elif entry.name != "inserted_cells":
+            assert any("Repaired the nbgrader structure" in n for n in report.attention), report.attention
+
+
+def test_the_standalone_grader_reads_the_answers_nbgrader_reads(tmp_path):
+    """``python -m autograder`` prepares each broken hand-in as nbgrader's first step does: the same answers."""
+    from autograder.grade import prepared_hand_in
+    from flappy.notebook_loader import answer_cells
+
+    key = answer_cells(json.loads(ANSWER_KEY.read_text()))
+    for entry in BROKEN_HANDINS:
+        path = entry.write(tmp_path / entry.name)
+        with prepared_hand_in(path) as hand_in:
+            graded = answer_cells(json.loads(hand_in.path.read_text()))
+        assert hand_in.name == P1 and graded == answer_cells(json.loads(nbformat.writes(_repaired(entry).notebook)))
+        if entry.name != "deleted_answer_cell":
+            assert graded == key, entry.name
+
+
+# Through python -m autograder end to end: the hand-ins whose repair decides the most (the others read the
+# same answers as one of these, by the test above, and are graded to the point through nbgrader below).
+STANDALONE = ["stripped_metadata", "copied_answer_cell", "deleted_answer_cell", "renamed"]
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("entry", BROKEN_HANDINS, ids=lambda e: e.name)
-def test_every_broken_hand_in_gets_its_points_through_the_standalone_grader(entry, tmp_path):
-    """``python -m autograder`` reads the same repaired answers as nbgrader (the end-to-end task shares the
-    answer key's outcome wherever the repaired answers are the answer key's)."""
+@pytest.mark.parametrize("name", STANDALONE)
+def test_broken_hand_ins_get_their_points_through_the_standalone_grader(name, tmp_path):
     from autograder.grade import grade_hand_in
 
+    entry = BROKEN[name]
     hand_in, results = grade_hand_in(entry.write(tmp_path))
     assert hand_in.name == P1
     assert {g: r.points for g, r in results.items()} == entry.points, (entry.name, hand_in.repairs)
     said = " ".join(hand_in.repairs + [m for r in results.values() for m in r.messages])
     if entry.name == "renamed":
         assert "was graded as p1_behaviour_cloning.ipynb" in said
-    elif entry.name != "inserted_cells":
+    else:
         assert entry.feedback.split(":")[0] in said, said
