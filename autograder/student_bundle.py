@@ -45,11 +45,11 @@ ARCHIVE_NAME = f"{BUNDLE_NAME}-student.zip"
 STUDENT_TOOLS = ("jupyterlab", "nbgrader", "ipywidgets")  # beside the flappy wheel's own dependencies
 # PyPI's torch for Linux on x86-64 is the CUDA build, whose NVIDIA libraries add several GB that a
 # course on the CPU never uses; PyTorch's own index serves the CPU build (about 190 MB) as
-# "<version>+cpu". pip takes index options for the whole file, so the index is named once and an
-# environment marker makes only Linux x86-64 ask for the "+cpu" build.
+# "<version>+cpu". The pin "torch==<version>" admits that build (PEP 440 ignores a local label the pin
+# does not name) and pip prefers it to PyPI's where both are offered (a local label sorts higher), so
+# the index is named once for the whole file: where it can be reached the student gets the CPU build,
+# and where it cannot, pip says so and takes PyPI's torch of the same version.
 CPU_TORCH_INDEX = "https://download.pytorch.org/whl/cpu"
-CPU_TORCH_MARKER = 'sys_platform == "linux" and platform_machine == "x86_64"'
-OTHER_TORCH_MARKER = 'sys_platform != "linux" or platform_machine != "x86_64"'  # PEP 508 markers have no "not"
 
 # The instructor's side: every line of these is a secret, unless it is too generic to tell anything.
 SECRET_MODULES = ("autograder/bugs.py", "autograder/thresholds.py", "autograder/training_cache.py")
@@ -112,15 +112,11 @@ def student_requirements() -> list[str]:
 
 
 def with_cpu_torch(pins: list[str]) -> list[str]:
-    """``pins`` with the torch pin split by an environment marker: the CPU build on Linux x86-64."""
+    """``pins`` with torch pinned by its public version alone, so that the CPU build's ``+cpu`` satisfies it."""
     lines = []
     for pin in pins:
         name, _, version = pin.partition("==")
-        if _normalized(name) != "torch":
-            lines.append(pin)
-            continue
-        version = version.split("+")[0]
-        lines += [f"{name}=={version}+cpu ; {CPU_TORCH_MARKER}", f"{name}=={version} ; {OTHER_TORCH_MARKER}"]
+        lines.append(f"{name}=={version.split('+')[0]}" if _normalized(name) == "torch" else pin)
     return lines
 
 
@@ -130,7 +126,8 @@ def requirements_text(pins: list[str], wheel_names: list[str]) -> str:
         "# Everything a student needs, pinned. Install from this folder:",
         "#   python3 -m venv .venv && .venv/bin/python -m pip install -r requirements.txt",
         "# torch comes as its CPU build: on Linux x86-64 from PyTorch's index below (PyPI's is the CUDA",
-        "# build, several GB more); elsewhere PyPI's torch is the CPU build already.",
+        "# build, several GB more; pip prefers the index's +cpu build of the pinned version and falls back",
+        "# to PyPI's where the index cannot be reached); elsewhere PyPI's torch is the CPU build already.",
         f"--extra-index-url {CPU_TORCH_INDEX}",
         *with_cpu_torch(pins),
         *(f"./wheels/{name}" for name in wheel_names),

@@ -47,7 +47,7 @@ def test_the_bundle_holds_the_release_the_wheels_and_the_pins(bundle):
     requirements = members[f"{BUNDLE_NAME}/requirements.txt"].decode().splitlines()
     for pin in ("jupyterlab==4.6.7", "nbgrader==0.9.6", "gymnasium==1.4.0", "ipywidgets==8.1.9"):
         assert pin in requirements
-    assert f"torch==2.13.0+cpu ; {student_bundle.CPU_TORCH_MARKER}" in requirements
+    assert "torch==2.13.0" in requirements
     assert f"./wheels/{wheel.name}" in requirements
     names = {line.split("==")[0].lower() for line in requirements if "==" in line}
     assert not names & {"pytest", "pytest-xdist", "import-linter", "build"}, "instructor tools are not the students'"
@@ -86,8 +86,14 @@ def test_the_install_takes_torchs_cpu_build_on_linux_and_one_torch_everywhere():
     assert student_bundle.CPU_TORCH_INDEX == "https://download.pytorch.org/whl/cpu"
     assert index < min(i for i, line in enumerate(lines) if "==" in line and not line.startswith("#"))
     torch_pins = {name: _requirements_for(text, platform)["torch"] for name, platform in PLATFORMS.items()}
-    assert torch_pins == {"Linux PC": "==2.13.0+cpu", "Linux on ARM": "==2.13.0", "Mac": "==2.13.0",
-                          "Windows": "==2.13.0"}
+    assert set(torch_pins.values()) == {"==2.13.0"}
+    # The pin admits the CPU build PyTorch's index serves (pip prefers it: a local label sorts higher),
+    # and PyPI's build of the same version where that index cannot be reached.
+    from packaging.specifiers import SpecifierSet
+    from packaging.version import Version
+
+    assert all(version in SpecifierSet("==2.13.0") for version in ("2.13.0+cpu", "2.13.0"))
+    assert Version("2.13.0+cpu") > Version("2.13.0")
     for platform in PLATFORMS.values():
         assert _requirements_for(text, platform).keys() == {"numpy", "torch", "tqdm"}
     assert "./wheels/flappy.whl" in lines
@@ -237,8 +243,10 @@ def test_the_bundle_installs_in_a_fresh_environment_and_p1_runs_there(bundle, tm
            "PIP_DISABLE_PIP_VERSION_CHECK": "1",
            # The machine's own package sources (a wheel folder, a mirror), where it names them: torch's
            # CPU build comes from PyTorch's index or from there.
+           # Where PyTorch's index cannot be reached (as in CI), one try per package, not five.
+           "PIP_RETRIES": os.environ.get("PIP_RETRIES", "0"),
            **{name: os.environ[name] for name in ("PIP_FIND_LINKS", "PIP_INDEX_URL", "PIP_EXTRA_INDEX_URL",
-                                                  "PIP_CERT", "PIP_RETRIES") if name in os.environ}}
+                                                  "PIP_CERT") if name in os.environ}}
     base_python = getattr(sys, "_base_executable", sys.executable)
     subprocess.run([base_python, "-m", "venv", ".venv"], cwd=home, env=env, check=True)
     python = home / ".venv" / "bin" / "python"
