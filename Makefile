@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed
 # nbgrader calls alembic through PATH, so the venv's bin goes first.
 RUN := PATH="$(CURDIR)/$(BIN):$$PATH" MPLBACKEND=Agg
 
-.PHONY: demo system-deps sandbox-deps gradebook-deps test test-fast test-slow test-catalogue bench bench-train bench-marks bench-grade bench-class bench-bundle release solutions check-release student venv clean
+.PHONY: demo system-deps sandbox-deps gradebook-deps test test-fast test-slow test-catalogue bench bench-train bench-marks bench-grade bench-class bench-bundle bench-threads release solutions check-release student venv clean
 
 venv: $(STAMP)
 
@@ -94,6 +94,10 @@ bench-grade: $(STAMP) sandbox-deps
 
 bench-class: $(STAMP) system-deps
 	$(RUN) $(BIN)/python -m benchmarks.bench_class
+
+# Training and evaluation over 1, 2 and 4 torch threads, alone and beside a busy core.
+bench-threads: $(STAMP)
+	$(RUN) $(BIN)/python -m benchmarks.bench_threads --full
 
 bench-bundle: $(STAMP)
 	$(RUN) $(BIN)/python -m benchmarks.bench_bundle
