@@ -7,37 +7,15 @@ grader's courses, how long its episodes lasted and where they ended.
 
 from __future__ import annotations
 
-from collections import Counter
-
 import numpy as np
 
 from flappy.env import MAX_STEPS
 
 
-def where_episodes_ended(result) -> Counter:
-    """Episodes of an :class:`~flappy.rollout.EvalResult` by how they ended.
-
-    Keys: ``"survived"``, ``"single pipe"``, ``"double pipe: divider"``, ``"double pipe: other"``
-    and ``"no pipe ahead"`` (a crash into the floor or ceiling between pipes).
-    """
-    kinds = list(result.crash_pipe_kinds) or [None] * len(result.crashes)
-    counts = Counter()
-    for crash, kind in zip(result.crashes, kinds):
-        if crash is None:
-            counts["survived"] += 1
-        elif kind == "single":
-            counts["single pipe"] += 1
-        elif kind == "double":
-            counts["double pipe: divider" if crash == "divider" else "double pipe: other"] += 1
-        else:
-            counts["no pipe ahead"] += 1
-    return counts
-
-
 def describe_episodes(result, policy: str) -> str:
     """One line: ``policy`` (what flew) on the grader's courses, episode lengths and crash places."""
     lengths = np.asarray(result.lengths)
-    ended = where_episodes_ended(result)
+    ended = result.endings()
     crashed = len(lengths) - ended["survived"]
     line = (f"measured by the grader: {policy} flew {len(lengths)} episodes of the {result.mode} course "
             f"(seed {result.seed}), {result.mean:.1f} ± {result.std:.1f} steps (min {lengths.min():.0f}, median "
@@ -45,8 +23,7 @@ def describe_episodes(result, policy: str) -> str:
             f"{MAX_STEPS}-step limit")
     if not crashed:
         return line + ", none crashed"
-    places = [f"{ended[key]} at a single pipe" if key == "single pipe" else f"{ended[key]} {label}"
-              for key, label in (("single pipe", ""), ("double pipe: divider", "on a double pipe's divider"),
-                                 ("double pipe: other", "elsewhere at a double pipe"),
-                                 ("no pipe ahead", "with no pipe ahead")) if ended[key]]
+    places = [f"{ended[key]} {label}" for key, label in (
+        ("single", "at a single pipe"), ("double: divider", "on a double pipe's divider"),
+        ("double: other", "elsewhere at a double pipe"), ("none", "with no pipe ahead")) if ended[key]]
     return line + f"; {crashed} crashed: " + ", ".join(places)

@@ -290,15 +290,9 @@ def plot_crash_causes(results: dict, by_pipe: bool = False):
 
 def crash_counts_by_pipe(result) -> dict:
     """Episodes of ``result`` by ending: ``{'survived', 'single', 'double: divider', 'double: other'}`` -> count."""
-    counts = {"survived": 0, "single": 0, "double: divider": 0, "double: other": 0}
-    for crash, kind in zip(result.crashes, result.crash_pipe_kinds or [None] * len(result.crashes)):
-        if crash is None:
-            counts["survived"] += 1
-        elif kind == "double":
-            counts["double: divider" if crash == "divider" else "double: other"] += 1
-        else:
-            counts["single"] += 1
-    return counts
+    endings = result.endings()
+    return {"survived": endings["survived"], "single": endings["single"] + endings["none"],
+            "double: divider": endings["double: divider"], "double: other": endings["double: other"]}
 
 
 def plot_crash_causes_by_pipe(results: dict):

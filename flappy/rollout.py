@@ -52,6 +52,20 @@ class EvalResult:
         """How many episodes ended on each cause ('floor', 'pipe', 'divider', ...; None = survived)."""
         return Counter(self.crashes)
 
+    def endings(self) -> Counter:
+        """Episodes by how they ended: ``"survived"``, or the pipe ahead at the crash: ``"single"``,
+        ``"double: divider"``, ``"double: other"``, ``"none"`` (floor or ceiling between pipes)."""
+        kinds = list(self.crash_pipe_kinds) or [None] * len(self.crashes)
+        counts = Counter()
+        for crash, kind in zip(self.crashes, kinds):
+            if crash is None:
+                counts["survived"] += 1
+            elif kind == "double":
+                counts["double: divider" if crash == "divider" else "double: other"] += 1
+            else:
+                counts["single" if kind == "single" else "none"] += 1
+        return counts
+
     def summary(self) -> str:
         causes = ", ".join(f"{k}: {v}" for k, v in sorted(self.crash_counts.items(), key=str) if k is not None)
         at_single = self.crash_pipe_kinds.count("single")
