@@ -105,10 +105,11 @@ def main() -> None:
         *rows,
         "",
         f"Where the time goes: CPU per student is the machine's busy time over the run divided by the class "
-        f"(nbgrader, the sandboxed kernel, the hidden checks' harness and sandboxed workers, the database, Dask); "
+        f"(nbgrader, the hidden checks' harnesses and sandboxed workers, the kernel where the course's `rerun` "
+        f"setting starts one, the database, Dask); "
         f"with one worker a task averaged {task:.0f} s of wall time and {cpu:.0f} s of CPU, i.e. "
-        f"{cpu / task:.2f} cores busy: the kernel and the hidden checks already run side by side, so two workers "
-        "on two cores gain less than twice.",
+        f"{cpu / task:.2f} cores busy: a harness and its sandboxed worker work side by side at times (and the "
+        "kernel beside them where one runs), so two workers on two cores gain less than twice.",
         "",
         f"Projection (from these measured means, not measured itself): {PROJECTED_STUDENTS} students on "
         f"{PROJECTED_MACHINES} machines × {PROJECTED_CORES} cores = {cores} cores, {workers} workers "
