@@ -206,15 +206,21 @@ def test_evaluation_bar_is_closed_when_the_policy_raises(bars, midpoint_policy):
     assert bar.n == bar.total == 30 and bar.disable  # three chunks of 10 steps, then closed
 
 
-def test_training_bar_is_closed_when_the_loss_raises(bars):
-    model = torch.nn.Linear(4, 20)
-    steps = []
+def _loss_that_breaks_after(steps: int):
+    """An MSE loss that raises at its call number ``steps + 1``."""
+    calls = []
 
     def loss(policy, states, actions):
-        steps.append(1)
-        if len(steps) > 5:
+        calls.append(1)
+        if len(calls) > steps:
             raise RuntimeError("loss broke")
         return ((policy(states) - actions) ** 2).mean()
+
+    return loss
+
+
+def test_training_bar_is_closed_when_the_loss_raises(bars):
+    model, loss = torch.nn.Linear(4, 20), _loss_that_breaks_after(5)
 
     with pytest.raises(RuntimeError, match="loss broke"):
         train(model, loss, torch.zeros(16, 4), torch.zeros(16, 20), TrainConfig(steps=50, warmup_steps=0,
@@ -259,14 +265,7 @@ def test_evaluation_and_collection_say_how_many_episodes(notebook_lines, midpoin
 
 
 def test_training_says_its_steps_and_where_it_stopped(notebook_lines):
-    model = torch.nn.Linear(4, 20)
-    calls = []
-
-    def loss(policy, states, actions):
-        calls.append(1)
-        if len(calls) > 5:
-            raise RuntimeError("loss broke")
-        return ((policy(states) - actions) ** 2).mean()
+    model, loss = torch.nn.Linear(4, 20), _loss_that_breaks_after(5)
 
     config = TrainConfig(steps=3, warmup_steps=0, batch_size=4)
     train(model, loss, torch.zeros(16, 4), torch.zeros(16, 20), config, desc="training the 2-D flow")
