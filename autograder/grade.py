@@ -54,21 +54,6 @@ def harness_cpu_seconds(task: Task) -> int:
     return task.cpu_seconds + HARNESS_CPU_MARGIN
 
 
-def check_hand_in(notebook: Path, shown_as: Path | None = None) -> None:
-    """Raise :class:`HandInError` unless ``notebook`` is a readable notebook with answer cells of this course.
-
-    ``shown_as``: the student's file that ``notebook`` was prepared from, named in the message.
-    """
-    notebook = Path(notebook)
-    shown = shown_as or notebook
-    try:
-        cells = {grade_id for grade_id, _ in answer_cells(read_notebook(notebook))}
-    except NotebookError as problem:
-        raise HandInError(str(problem)) from None
-    if not cells & set(course_answer_cells(notebook.name)):
-        raise _another_notebook(shown, notebook.name)
-
-
 def _another_notebook(shown: Path, name: str) -> HandInError:
     expected = course_answer_cells(name)
     return HandInError(f"{shown} has none of the answer cells of this course's {name} ({', '.join(expected)}): it is "
@@ -80,9 +65,12 @@ class HandIn:
     """A hand-in ready to grade: a repaired copy named as the course's notebook, and what was repaired."""
 
     shown_as: Path  # the student's file
-    name: str  # the course notebook it is graded as
-    path: Path  # the copy the checks read
+    path: Path  # the copy the checks read, named as the course notebook it is graded as
     repairs: list = field(default_factory=list)
+
+    @property
+    def name(self) -> str:
+        return self.path.name
 
 
 def _not_of_this_course(notebook: Path) -> ValueError:
@@ -120,11 +108,12 @@ def prepared_hand_in(notebook: Path) -> Iterator[HandIn]:
         raise HandInError(f"{notebook} is not a notebook Jupyter can open ({type(problem).__name__}): open it in "
                           "Jupyter to check, or start again from the released notebook and copy your answers in") \
             from None
+    if not {grade_id for grade_id, _ in answer_cells(repaired.notebook)} & set(course_answer_cells(name)):
+        raise _another_notebook(notebook, name)
     with tempfile.TemporaryDirectory(prefix="hand-in-") as tmp:
         path = Path(tmp) / name
         nbformat.write(repaired.notebook, str(path))
-        check_hand_in(path, shown_as=notebook)
-        yield HandIn(notebook, name, path, repairs + repaired.repairs)
+        yield HandIn(notebook, path, repairs + repaired.repairs)
 
 
 def _limit_the_harness(pid: int, cpu_seconds: int) -> None:

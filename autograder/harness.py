@@ -25,7 +25,6 @@ past that the harness stops serving it and the task's remaining checks fail sayi
 
 from __future__ import annotations
 
-import ast
 import functools
 import inspect
 import json
@@ -159,12 +158,10 @@ def _arrays(value) -> list:
 def course_answer_cells(notebook_name: str) -> dict[str, tuple[str, ...]]:
     """The answer cells of the course's notebook ``notebook_name``: grade_id -> the names each defines."""
     from autograder.repo import source_notebook
-    from flappy.notebook_loader import answer_cells, without_ipython_syntax
+    from flappy.notebook_loader import answer_cells, defined_names
 
     cells = answer_cells(json.loads(source_notebook(notebook_name).read_text(encoding="utf-8")))
-    return {grade_id: tuple(node.name for node in ast.parse(without_ipython_syntax(source)).body
-                            if isinstance(node, (ast.FunctionDef, ast.ClassDef)))
-            for grade_id, source in cells}
+    return {grade_id: defined_names(source) for grade_id, source in cells}
 
 
 class SandboxedWorker:

@@ -21,7 +21,6 @@ repaired: :class:`Unrecognised` says so.
 
 from __future__ import annotations
 
-import ast
 import copy
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,6 +28,7 @@ from pathlib import Path
 import nbformat
 
 from autograder.repo import NOTEBOOKS, RELEASE_DIR
+from flappy.notebook_loader import defined_names
 
 
 class Unrecognised(ValueError):
@@ -51,17 +51,6 @@ def _meta(cell) -> dict:
     return cell.get("metadata", {}).get("nbgrader", {}) or {}
 
 
-def defined_names(source: str) -> set[str]:
-    """Top-level ``def`` and ``class`` names of a code cell (empty where it does not parse)."""
-    try:
-        tree = ast.parse("\n".join("" if line.lstrip().startswith(("%", "!")) else line
-                                   for line in source.splitlines()))
-    except SyntaxError:
-        return set()
-    return {node.name for node in tree.body if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef,
-                                                                   ast.ClassDef))}
-
-
 def _kind(meta: dict) -> str:
     if meta.get("solution") and not meta.get("grade"):
         return "answer cell"
@@ -82,8 +71,8 @@ def _matches_by_content(release_cell, cell) -> bool:
         return False
     kind = _kind(meta)
     if kind == "answer cell":
-        names = defined_names(wanted)
-        return bool(names) and names <= defined_names(text)
+        names = set(defined_names(wanted))
+        return bool(names) and names <= set(defined_names(text))
     if kind == "graded cell":
         return text == wanted or (_first_line(wanted).startswith("# Graded") and _first_line(text) == _first_line(wanted))
     if kind == "locked cell":

@@ -18,6 +18,7 @@ deleted or never defined it, an error that says so (:class:`MissingAnswer`).
 
 from __future__ import annotations
 
+import ast
 import json
 import types
 from pathlib import Path
@@ -97,6 +98,16 @@ def read_notebook(path) -> dict:
 def without_ipython_syntax(source: str) -> str:
     """``source`` with its lines of IPython syntax (``%magic``, ``!shell``) blanked, line numbers kept."""
     return "\n".join("" if line.lstrip().startswith(("%", "!")) else line for line in source.splitlines())
+
+
+def defined_names(source: str) -> tuple[str, ...]:
+    """Top-level ``def`` and ``class`` names of a code cell, in order (none where it does not parse)."""
+    try:
+        tree = ast.parse(without_ipython_syntax(source))
+    except SyntaxError:
+        return ()
+    return tuple(node.name for node in tree.body
+                 if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)))
 
 
 def _cell_code(source: str, filename: str):
