@@ -178,15 +178,16 @@ def repair(handed_in: dict, release: dict) -> Repaired:
 
 def which_notebook(handed_in: dict) -> str | None:
     """The course notebook (file name) a hand-in is, by its content: the release it shares most cells with."""
+    cells = handed_in.get("cells", [])
+    ids = {_meta(c).get("grade_id") for c in cells}
     scores = {}
     for name in NOTEBOOKS:
         release = release_notebook(name)
-        ids = {_meta(c).get("grade_id") for c in handed_in.get("cells", [])}
         found = 0
         for release_cell in (c for c in release.cells if _meta(c).get("grade_id")):
             if _meta(release_cell)["grade_id"] in ids and _kind(_meta(release_cell)) != "locked cell":
                 found += 1
-            elif any(_matches_by_content(release_cell, cell) for cell in handed_in.get("cells", [])):
+            elif any(_matches_by_content(release_cell, cell) for cell in cells):
                 found += 1
         scores[name] = found
     best = max(scores, key=scores.get)
