@@ -35,16 +35,22 @@ solutions: $(STAMP)
 
 # A term's student bundle in dist/: the flappy wheel and the archive students download.
 student: $(STAMP)
-	$(RUN) $(BIN)/python -m autograder.student_bundle --out dist
+	$(RUN) $(BIN)/python -m autograder.course.student_bundle --out dist
 
 # The course's autograder for Gradescope in dist/: the grader, its checks and the library, no answer.
 gradescope: $(STAMP)
-	$(RUN) $(BIN)/python -m autograder.gradescope build --out dist
+	$(RUN) $(BIN)/python -m autograder.classroom.gradescope build --out dist
 
 check-release: $(STAMP)
 	$(RUN) $(BIN)/python -m autograder.course check
 
-test: test-fast test-slow
+# Everything but the catalogue's long tail, in one pytest session: the layering contracts first, then the
+# quick tests and the end-to-end ones side by side (tests/conftest.py orders them: each worker starts with
+# its own long tests and ends with quick ones, and an idle worker takes tests queued for the other).
+# One line a test (-v): a CI log that ends early still names the tests that ran and failed.
+test: $(STAMP) system-deps
+	$(RUN) $(BIN)/lint-imports
+	$(RUN) $(PYTEST) -m "not catalogue" --dist worksteal -v --durations=12
 
 # Two pytest workers, one torch thread each: the slow tests are many small trainings and
 # grader processes, which share two cores better this way than one worker with two threads.
@@ -72,8 +78,7 @@ test-fast: $(STAMP) system-deps
 	$(RUN) $(BIN)/lint-imports
 	$(RUN) $(PYTEST) -m "not slow" -q
 
-# One line a test (-v): a CI log that ends early still names the tests that ran and failed. The longest
-# tests start first (tests/conftest.py) and an idle worker takes tests queued for the other (worksteal).
+# The end-to-end tests alone, ordered as in make test.
 test-slow: $(STAMP) system-deps
 	$(RUN) $(PYTEST) -m "slow and not catalogue" --dist worksteal -v --durations=12
 

@@ -37,7 +37,7 @@ c.ClearSolutions.enforce_metadata = True
 # Training cells take one to four minutes on a laptop CPU, more on a busy grading machine; nbgrader's
 # default of 30 s would stop them. Under autograde the limit is a backstop that grades nothing: a cell
 # past it is interrupted (the kernel restarted if that does not end it) and the points still come from
-# the hidden checks, whose own limits are CPU time (autograder/tasks.py).
+# the hidden checks, whose own limits are CPU time (autograder/course/tasks.py).
 c.Execute.timeout = 600
 c.Execute.interrupt_on_timeout = True
 c.Execute.allow_errors = True
@@ -47,9 +47,9 @@ c.Execute.allow_errors = True
 # autograded cell come from the hidden checks, started on the notebook as handed in
 # before the kernel runs it and written into the cells after it (StartHiddenChecks,
 # ScoreFromHiddenChecks), never from what the kernel left there.
-from autograder.nbgrader_execute import RestartingExecute  # noqa: E402
-from autograder.nbgrader_points import ScoreFromHiddenChecks, StartHiddenChecks  # noqa: E402
-from autograder.nbgrader_repair import RepairStructure  # noqa: E402
+from autograder.classroom.nbgrader_execute import RestartingExecute  # noqa: E402
+from autograder.classroom.nbgrader_points import ScoreFromHiddenChecks, StartHiddenChecks  # noqa: E402
+from autograder.classroom.nbgrader_repair import RepairStructure  # noqa: E402
 from nbgrader.preprocessors import (  # noqa: E402
     AssignLatePenalties, CheckCellMetadata, ClearOutput, DeduplicateIds, IgnorePattern, LimitOutput, OverwriteCells,
     OverwriteKernelspec, SaveAutoGrades)
@@ -62,13 +62,13 @@ c.Autograde.sanitize_preprocessors = [RepairStructure, ClearOutput, DeduplicateI
 c.Autograde.autograde_preprocessors = [StartHiddenChecks, RestartingExecute, IgnorePattern, ScoreFromHiddenChecks,
                                        LimitOutput, SaveAutoGrades, AssignLatePenalties, CheckCellMetadata]
 
-# The kernel that runs a submission runs in the sandbox (autograder/kernel_sandbox.py): uid 65534, no
+# The kernel that runs a submission runs in the sandbox (autograder/grading/kernel_sandbox.py): uid 65534, no
 # network, a private copy of the notebook's folder, nothing else of the course folder (no source/, no
 # gradebook, no check modules, no other student). Only RestartingExecute, i.e. autograde: validate and
 # generate_assignment run the instructor's own notebooks. Without a working sandbox, autograde refuses
 # to start unless the instructor set AUTOGRADER_UNSANDBOXED=1 (then the plain kernel runs, and every
 # grade says so).
-from autograder import kernel_sandbox  # noqa: E402
+from autograder.grading import kernel_sandbox  # noqa: E402
 
 c.RestartingExecute.kernel_manager_class = kernel_sandbox.SandboxedKernelManager
 
@@ -79,7 +79,7 @@ c.RestartingExecute.kernel_manager_class = kernel_sandbox.SandboxedKernelManager
 #                      grader's points and messages (for the end-to-end tasks, what the grader measured with
 #                      the student's code), under a first cell saying the other outputs are the student's run
 #   "all_but_studies"  every cell but the studies at the end of each notebook (STUDIES in
-#                      autograder/nbgrader_execute.py), which keep their outputs as handed in
+#                      autograder/classroom/nbgrader_execute.py), which keep their outputs as handed in
 #   "all"              every cell
 # A course that wants fresh outputs in the feedback, or to see a hand-in's cells run under the grader's
 # limits, picks one of the other two; the grades are the same in all three.

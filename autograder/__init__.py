@@ -8,7 +8,7 @@ In a notebook's hidden test cell::
 grades that task on the notebook file beside the kernel, in a fresh process, prints
 what was lost and why, and returns the points (when an instructor runs or validates
 the source notebook). Under ``nbgrader autograde`` the points come from
-:mod:`autograder.nbgrader_points` instead. From a shell: ``python -m autograder NOTEBOOK...``.
+:mod:`autograder.classroom.nbgrader_points` instead. From a shell: ``python -m autograder NOTEBOOK...``.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ def check(grade_id: str, notebook: str | Path | None = None) -> float | None:
 
     Under ``nbgrader autograde`` it does nothing: the kit's preprocessors grade the
     notebook as handed in, beside the kernel, and write the points into this cell
-    (``autograder/nbgrader_points.py``), so nothing the kernel does can change them.
+    (``autograder/classroom/nbgrader_points.py``), so nothing the kernel does can change them.
     """
     import os
 
@@ -32,8 +32,8 @@ def check(grade_id: str, notebook: str | Path | None = None) -> float | None:
         print(f"{grade_id}: graded by the grader on the notebook as handed in")
         return None
 
-    from autograder.grade import grade_task
-    from autograder.tasks import TASKS
+    from autograder.grading.grade import grade_task
+    from autograder.course.tasks import TASKS
 
     task = TASKS[grade_id]
     result = grade_task(task, Path(notebook) if notebook else Path.cwd() / task.notebook)

@@ -7,8 +7,8 @@ import json
 import sys
 from pathlib import Path
 
-from autograder.grade import grade_hand_in, require_sandbox
-from autograder.sandbox import SandboxUnavailable, unsandboxed
+from autograder.grading.grade import grade_hand_in, require_sandbox
+from autograder.grading.sandbox import SandboxUnavailable, unsandboxed
 
 
 def main(argv=None) -> int:

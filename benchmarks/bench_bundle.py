@@ -19,7 +19,7 @@ import time
 import zipfile
 from pathlib import Path
 
-from autograder.student_bundle import BUNDLE_NAME, build
+from autograder.course.student_bundle import BUNDLE_NAME, build
 from benchmarks.results import machine_line, median_row, write_section
 
 

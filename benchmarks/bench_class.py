@@ -19,7 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from autograder.repo import P1_NOTEBOOK as P1
+from autograder.course.paths import P1_NOTEBOOK as P1
 from benchmarks.results import machine_line, write_section
 
 CLASS = {f"s{i}": {P1: kind} for i, kind in enumerate(
@@ -42,31 +42,32 @@ def _busy_seconds() -> float:
 def grade_with(workers: int) -> tuple[float, float, dict]:
     from distributed import Client
 
-    import autograder.parallel_grading as parallel
-    from autograder.classroom import run_class_parallel
-    from autograder.gradebook_db import PostgresServer
+    from autograder.classroom.class_round import run_class
+    from autograder.classroom.engines import DaskWorkers, start_local_cluster
+    from autograder.classroom.gradebook_db import PostgresServer
 
-    seen = {}
-    original = parallel.grade_class
+    class Recording(DaskWorkers):
+        """The Dask engine, keeping what each task brought back (its time, its worker)."""
 
-    def recording(*args, **kwargs):
-        results = original(*args, **kwargs)
-        seen.update(results)
-        return results
+        def __init__(self, client):
+            super().__init__(client)
+            self.seen = {}
 
-    parallel.grade_class = recording
-    try:
-        with tempfile.TemporaryDirectory() as tmp, PostgresServer() as server:
-            with parallel.start_local_cluster(workers) as cluster, Client(cluster) as client:
-                start, busy = time.perf_counter(), _busy_seconds()
-                reports = run_class_parallel(Path(tmp) / "course", CLASS, server.url, client, progress=False)
-                wall, busy = time.perf_counter() - start, _busy_seconds() - busy
-    finally:
-        parallel.grade_class = original
+        def grade(self, *args, **kwargs):
+            results = super().grade(*args, **kwargs)
+            self.seen.update(results)
+            return results
+
+    with tempfile.TemporaryDirectory() as tmp, PostgresServer() as server:
+        with start_local_cluster(workers) as cluster, Client(cluster) as client:
+            engine = Recording(client)
+            start, busy = time.perf_counter(), _busy_seconds()
+            reports = run_class(Path(tmp) / "course", CLASS, engine, server.url, progress=False)
+            wall, busy = time.perf_counter() - start, _busy_seconds() - busy
     ungraded = [r.name for r in reports if any(n.startswith("not graded") for n in r.attention)]
     if ungraded:
         raise SystemExit(f"some students were not graded: {ungraded}")
-    return wall, busy, seen
+    return wall, busy, engine.seen
 
 
 def main() -> None:

@@ -33,8 +33,8 @@ MEASURE = """
 import json, os, subprocess, sys, tempfile, time
 from pathlib import Path
 os.environ.pop("AUTOGRADER_TRAIN_CACHE", None)
-from autograder.classroom import autograde, hand_in, make_course, nbgrader
-from autograder.repo import P1_NOTEBOOK as P1, P2_NOTEBOOK as P2, SOURCE_DIR as SOURCE
+from autograder.classroom.class_round import autograde, hand_in, make_course, nbgrader
+from autograder.course.paths import P1_NOTEBOOK as P1, P2_NOTEBOOK as P2, SOURCE_DIR as SOURCE
 from flappy.demos import collect_demos
 
 def busy():
@@ -70,7 +70,7 @@ print(json.dumps(times))
 
 def _measure(kit: Path) -> dict:
     """Seconds for the reference graded by ``kit``: the keys of MEASURE's JSON line."""
-    from autograder.repo import tool_env
+    from autograder.course.paths import tool_env
 
     env = tool_env()
     env["PYTHONPATH"] = f"{kit}:{env['PYTHONPATH']}"
@@ -86,7 +86,7 @@ def _measure(kit: Path) -> dict:
 def main() -> None:
     import statistics
 
-    from autograder.repo import ROOT
+    from autograder.course.paths import ROOT
 
     parser = argparse.ArgumentParser()
     parser.add_argument("--repeats", type=int, default=1)

@@ -1,4 +1,4 @@
-"""Time to start the autograde kernel: sandboxed (autograder.kernel_sandbox) against the plain one.
+"""Time to start the autograde kernel: sandboxed (autograder.grading.kernel_sandbox) against the plain one.
 
     python -m benchmarks.bench_kernel [--repeats 5]
 
@@ -19,8 +19,8 @@ from pathlib import Path
 from jupyter_client.manager import AsyncKernelManager
 from jupyter_core.utils import run_sync
 
-from autograder.kernel_sandbox import SandboxedKernelManager
-from autograder.repo import RELEASE_DIR
+from autograder.grading.kernel_sandbox import SandboxedKernelManager
+from autograder.course.paths import RELEASE_DIR
 from benchmarks.results import machine_line, median_row, write_section
 
 

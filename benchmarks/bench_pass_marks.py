@@ -1,4 +1,4 @@
-"""The measurements behind the end-to-end pass marks of ``autograder/thresholds.py``.
+"""The measurements behind the end-to-end pass marks of ``autograder/course/thresholds.py``.
 
     python -m benchmarks.bench_pass_marks [--seeds 0 1 2] [--problems 1 2 3]
 
@@ -7,7 +7,7 @@ Trains with the reference blanks exactly as the graded tasks do (flow matching f
 courses (``EVAL_SEED``), and writes the "Pass marks" section of benchmarks/RESULTS.md:
 the reference, and the failing alternatives a pass mark has to stay above (one Euler
 step, which collapses to the mean, and BC on the hard course). For Problem 3 it runs the
-grader's own DAgger loop (``autograder/checks/dagger_hard.py``) with the reference and with
+grader's own DAgger loop (``autograder/grading/checks/dagger_hard.py``) with the reference and with
 catalogue entries that must fail, into the section "Pass marks, Problem 3".
 """
 
@@ -18,7 +18,7 @@ import statistics
 
 import torch
 
-from autograder import thresholds
+from autograder.course import thresholds
 from benchmarks.results import machine_line, reference_blanks, write_section
 from flappy import evaluate, recipes
 
@@ -82,9 +82,9 @@ def dagger_marks(seeds) -> None:
     import tempfile
     from pathlib import Path
 
-    from autograder.bugs import ALL
-    from autograder.checks.dagger_hard import dagger_with
-    from autograder.checks.dagger_reference import GradersLearner, squared_error
+    from autograder.course.bugs import ALL
+    from autograder.grading.checks.dagger_hard import dagger_with
+    from autograder.grading.checks.dagger_reference import GradersLearner, squared_error
     from flappy.notebook_loader import load_notebook
     from flappy.training import train
 

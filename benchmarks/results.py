@@ -27,7 +27,7 @@ def machine_line() -> str:
 
 def reference_blanks():
     """``(P1, P2, P3 modules)``: the reference blanks of source/hw1, loaded as the grader loads them."""
-    from autograder.repo import NOTEBOOKS, source_notebook
+    from autograder.course.paths import NOTEBOOKS, source_notebook
     from flappy.notebook_loader import load_notebook
 
     return tuple(load_notebook(source_notebook(name)) for name in NOTEBOOKS)

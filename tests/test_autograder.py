@@ -7,15 +7,15 @@ import sys
 
 import pytest
 
-from autograder.bugs import ALL, BUGS, CORRECT_VARIANTS
-from autograder.grade import grade_notebook
-from autograder.repo import P1_NOTEBOOK as P1
-from autograder.repo import P2_NOTEBOOK as P2
-from autograder.repo import NOTEBOOKS
-from autograder.repo import RELEASE_DIR as RELEASE
-from autograder.repo import SOURCE_DIR as SOURCE
-from autograder.repo import tool_env
-from autograder.tasks import TASKS, tasks_of
+from autograder.course.bugs import ALL, BUGS, CORRECT_VARIANTS
+from autograder.grading.grade import grade_notebook
+from autograder.course.paths import P1_NOTEBOOK as P1
+from autograder.course.paths import P2_NOTEBOOK as P2
+from autograder.course.paths import NOTEBOOKS
+from autograder.course.paths import RELEASE_DIR as RELEASE
+from autograder.course.paths import SOURCE_DIR as SOURCE
+from autograder.course.paths import tool_env
+from autograder.course.tasks import TASKS, tasks_of
 
 QUICK = ["test_fm_interpolate", "test_fm_sample", "test_fm_loss", "test_bc_policy", "test_bc_loss", "test_dagger_label",
          "test_dagger_aggregate", "test_dagger_iteration"]
@@ -36,7 +36,7 @@ def test_check_points_add_up_to_the_task_points():
     import importlib
 
     for task in TASKS.values():
-        module = importlib.import_module(f"autograder.checks.{task.grade_id.removeprefix('test_')}")
+        module = importlib.import_module(f"autograder.grading.checks.{task.grade_id.removeprefix('test_')}")
         checks = [value for name, value in vars(module).items() if name.startswith("check_") and callable(value)]
         points = [float(mark.args[0]) for check in checks for mark in getattr(check, "pytestmark", [])
                   if mark.name == "points"] + [float(check.points) for check in checks if hasattr(check, "points")]
@@ -53,7 +53,7 @@ def test_reference_gets_full_marks_and_the_release_none_with_reasons():
 
 
 def _write(tmp_path, name, cell, old, new):
-    from autograder.bugs import Submission
+    from autograder.course.bugs import Submission
 
     return Submission("custom", name, ((cell, old, new),)).write(tmp_path)
 
@@ -66,7 +66,8 @@ def _with_limits(monkeypatch, grade_id, **limits):
 
 @pytest.mark.parametrize("sandboxed", [True, False], ids=["sandboxed", "unsandboxed"])
 def test_an_endless_loop_runs_out_of_cpu_time_and_scores_zero(sandboxed, tmp_path, monkeypatch):
-    from autograder import grade, sandbox
+    from autograder.grading import grade
+    from autograder.grading import sandbox
 
     if not sandboxed:  # the instructor's flag: the worker is a plain process, with the same CPU limit
         monkeypatch.setenv(sandbox.UNSANDBOXED, "1")
@@ -80,7 +81,7 @@ def test_an_endless_loop_runs_out_of_cpu_time_and_scores_zero(sandboxed, tmp_pat
 def test_code_that_waits_is_not_cut_at_its_cpu_time_but_at_the_wall_backstop(tmp_path, monkeypatch):
     """CPU time decides, not wall time (which a busy machine stretches): an answer that first waits
     longer than the task's CPU time still gets its points; one that waits for ever meets the backstop."""
-    from autograder import grade
+    from autograder.grading import grade
 
     waits_once = ("    import time\n    if not hasattr(time, 'waited'):\n        time.waited = True\n"
                   "        time.sleep(25)\n    return F.mse_loss(policy(states), actions)\n")
@@ -95,7 +96,7 @@ def test_code_that_waits_is_not_cut_at_its_cpu_time_but_at_the_wall_backstop(tmp
 
 
 def test_task_limits_are_whole_seconds_and_the_wall_backstop_leaves_room_for_a_busy_machine():
-    from autograder.tasks import WALL_PER_CPU, Task
+    from autograder.course.tasks import WALL_PER_CPU, Task
 
     for task in TASKS.values():
         assert task.wall_seconds >= WALL_PER_CPU * task.cpu_seconds >= 2 * task.cpu_seconds
@@ -235,7 +236,7 @@ def _graded_notebook():
 def test_graded_cells_get_the_points_of_the_grader_not_of_the_kernel(out, points, text, tmp_path):
     from nbgrader.utils import determine_grade
 
-    from autograder.nbgrader_points import _KEY, ScoreFromHiddenChecks
+    from autograder.classroom.nbgrader_points import _KEY, ScoreFromHiddenChecks
 
     nb = _graded_notebook()
     folder = tmp_path / "checks"
@@ -255,9 +256,9 @@ def test_a_students_later_notebook_is_checked_early_and_that_run_is_kept_only_fo
     import nbformat
     from traitlets.config import Config
 
-    from autograder import nbgrader_points
-    from autograder.nbgrader_points import _EARLY, _KEY, StartHiddenChecks
-    from autograder.repo import P1_NOTEBOOK, P2_NOTEBOOK, source_notebook
+    from autograder.classroom import nbgrader_points
+    from autograder.classroom.nbgrader_points import _EARLY, _KEY, StartHiddenChecks
+    from autograder.course.paths import P1_NOTEBOOK, P2_NOTEBOOK, source_notebook
 
     started, discarded = [], []
 
@@ -310,7 +311,7 @@ def test_the_studies_are_not_run_again_and_show_their_outputs_as_handed_in(tmp_p
     import nbformat
     from traitlets.config import Config
 
-    from autograder.nbgrader_execute import NOT_RERUN, NOT_RERUN_NO_OUTPUTS, OUTPUTS_TOO_LARGE, RestartingExecute
+    from autograder.classroom.nbgrader_execute import NOT_RERUN, NOT_RERUN_NO_OUTPUTS, OUTPUTS_TOO_LARGE, RestartingExecute
 
     def cell(grade_id, source, outputs=()):
         return nbformat.v4.new_code_cell(source, outputs=list(outputs), metadata={"nbgrader": {
@@ -352,8 +353,8 @@ def test_the_studies_are_ungraded_cells_whose_names_no_later_cell_reads():
     import ast
     import json
 
-    from autograder.nbgrader_execute import STUDIES
-    from autograder.repo import NOTEBOOKS, source_notebook
+    from autograder.classroom.nbgrader_execute import STUDIES
+    from autograder.course.paths import NOTEBOOKS, source_notebook
     from flappy.notebook_loader import without_ipython_syntax
 
     assert set(STUDIES) == {name.removesuffix(".ipynb") for name in NOTEBOOKS}

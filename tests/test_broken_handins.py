@@ -1,4 +1,4 @@
-"""Broken hand-ins (autograder/broken_handins.py): repaired, graded to the point, and told what was repaired."""
+"""Broken hand-ins (autograder/course/broken_handins.py): repaired, graded to the point, and told what was repaired."""
 
 from __future__ import annotations
 
@@ -7,11 +7,11 @@ import json
 import nbformat
 import pytest
 
-from autograder.broken_handins import ANSWER_KEY, BROKEN, BROKEN_HANDINS, FULL
-from autograder.repair import Unrecognised, release_notebook, repair, which_notebook
-from autograder.repo import ASSIGNMENT, RELEASE_DIR, SOURCE_DIR
-from autograder.repo import P1_NOTEBOOK as P1
-from autograder.repo import P2_NOTEBOOK as P2
+from autograder.course.broken_handins import ANSWER_KEY, BROKEN, BROKEN_HANDINS, FULL
+from autograder.grading.repair import Unrecognised, release_notebook, repair, which_notebook
+from autograder.course.paths import ASSIGNMENT, RELEASE_DIR, SOURCE_DIR
+from autograder.course.paths import P1_NOTEBOOK as P1
+from autograder.course.paths import P2_NOTEBOOK as P2
 
 
 def _repaired(entry):
@@ -81,7 +81,7 @@ CLASSES = [BROKEN_HANDINS[::2], BROKEN_HANDINS[1::2]]
 @pytest.mark.parametrize("entries", CLASSES, ids=["first-class", "second-class"])
 def test_every_broken_hand_in_gets_its_points_through_nbgrader_and_its_feedback_says_what_was_repaired(
         entries, tmp_path, monkeypatch):
-    import autograder.classroom as classroom
+    import autograder.classroom.class_round as classroom
 
     files = {entry.name: entry.write(tmp_path / "handins" / entry.name) for entry in entries}
     original = classroom.demo_notebook
@@ -107,7 +107,7 @@ def test_every_broken_hand_in_gets_its_points_through_nbgrader_and_its_feedback_
 
 def test_the_standalone_grader_reads_the_answers_nbgrader_reads(tmp_path):
     """``python -m autograder`` prepares each broken hand-in as nbgrader's first step does: the same answers."""
-    from autograder.grade import prepared_hand_in
+    from autograder.grading.grade import prepared_hand_in
     from flappy.notebook_loader import answer_cells
 
     key = answer_cells(json.loads(ANSWER_KEY.read_text()))
@@ -128,7 +128,7 @@ STANDALONE = ["stripped_metadata", "copied_answer_cell", "deleted_answer_cell", 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", STANDALONE)
 def test_broken_hand_ins_get_their_points_through_the_standalone_grader(name, tmp_path):
-    from autograder.grade import grade_hand_in
+    from autograder.grading.grade import grade_hand_in
 
     entry = BROKEN[name]
     hand_in, results = grade_hand_in(entry.write(tmp_path))

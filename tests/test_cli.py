@@ -64,7 +64,7 @@ def test_the_notebook_is_found_in_the_homework_folder(tmp_path):
 
 @pytest.mark.slow
 def test_bc_from_the_reference_notebook_fails_on_hard_as_the_lesson_says(tmp_path):
-    from autograder.repo import P1_NOTEBOOK, source_notebook
+    from autograder.course.paths import P1_NOTEBOOK, source_notebook
 
     out = run_cli("--method", "bc", "--env", "hard", "--notebook", str(source_notebook(P1_NOTEBOOK)), "--json",
                   "--quiet", "--results-dir", str(tmp_path), cwd=tmp_path)
@@ -75,7 +75,7 @@ def test_bc_from_the_reference_notebook_fails_on_hard_as_the_lesson_says(tmp_pat
 
 @pytest.mark.slow
 def test_dagger_from_the_reference_notebooks_flies_hard_and_says_so_quietly(tmp_path):
-    from autograder.repo import P3_NOTEBOOK, source_notebook
+    from autograder.course.paths import P3_NOTEBOOK, source_notebook
 
     out = run_cli("--method", "dagger", "--env", "hard", "--notebook", str(source_notebook(P3_NOTEBOOK)), "--json",
                   "--quiet", "--results-dir", str(tmp_path), cwd=tmp_path)
@@ -89,7 +89,7 @@ def test_dagger_from_the_reference_notebooks_flies_hard_and_says_so_quietly(tmp_
 def test_dagger_without_problem_1_beside_it_says_so_in_one_line(tmp_path):
     import shutil
 
-    from autograder.repo import P3_NOTEBOOK, source_notebook
+    from autograder.course.paths import P3_NOTEBOOK, source_notebook
 
     shutil.copy(source_notebook(P3_NOTEBOOK), tmp_path / P3_NOTEBOOK)
     out = run_cli("--method", "dagger", "--quiet", cwd=tmp_path)

@@ -5,8 +5,8 @@ import re
 
 import pytest
 
-from autograder.course import stale_release
-from autograder.repo import ASSIGNMENT, NOTEBOOKS, ROOT
+from autograder.course.upkeep import stale_release
+from autograder.course.paths import ASSIGNMENT, NOTEBOOKS, ROOT
 
 
 def _cells(folder, name):
@@ -56,7 +56,7 @@ def test_release_is_fresh():
 def test_an_answer_key_run_with_an_error_is_refused_though_the_cell_lets_run_all_go_on(tmp_path):
     import nbformat
 
-    from autograder.course import execute_solutions
+    from autograder.course.upkeep import execute_solutions
 
     name = NOTEBOOKS[0]
     source = tmp_path / "source" / ASSIGNMENT

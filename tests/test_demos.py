@@ -106,7 +106,7 @@ def _collections_in(notebook_path) -> set:
 
 
 def test_the_lesson_demos_are_every_set_the_notebooks_collect():
-    from autograder.repo import NOTEBOOKS, source_notebook
+    from autograder.course.paths import NOTEBOOKS, source_notebook
     from flappy.recipes import LESSON_DEMOS
 
     collected = set().union(*(_collections_in(source_notebook(name)) for name in NOTEBOOKS))

@@ -21,13 +21,13 @@ from pathlib import Path
 
 import pytest
 
-from autograder import gradescope
-from autograder.gradescope import DEFAULT_SETTINGS, VISIBILITIES, Graded, read_settings, results
-from autograder.gradescope_bundle import ARCHIVE_NAME, CATALOGUE, assemble, build, find_leaks, grader_modules
-from autograder.grade import TaskResult
-from autograder.student_bundle import _regions
-from autograder.repo import ASSIGNMENT, NOTEBOOKS, RELEASE_DIR, ROOT, SOLUTIONS_DIR, tool_env
-from autograder.tasks import TASKS, tasks_of
+from autograder.classroom.gradescope import grader as gradescope
+from autograder.classroom.gradescope.grader import DEFAULT_SETTINGS, VISIBILITIES, Graded, read_settings, results
+from autograder.classroom.gradescope.bundle import ARCHIVE_NAME, CATALOGUE, assemble, build, find_leaks, grader_modules
+from autograder.grading.grade import TaskResult
+from autograder.course.student_bundle import _regions
+from autograder.course.paths import ASSIGNMENT, NOTEBOOKS, RELEASE_DIR, ROOT, SOLUTIONS_DIR, tool_env
+from autograder.course.tasks import TASKS, tasks_of
 
 # -- the zip -----------------------------------------------------------------------
 
@@ -41,7 +41,7 @@ def test_the_zip_holds_the_grader_its_checks_and_the_library_and_no_answer(the_z
     with zipfile.ZipFile(the_zip) as zf:
         names = set(zf.namelist())
         modes = {info.filename: info.external_attr >> 16 for info in zf.infolist()}
-        cells = json.loads(zf.read("autograder/answer_cells.json"))
+        cells = json.loads(zf.read("autograder/grading/answer_cells.json"))
     for script in ("setup.sh", "run_autograder"):  # at the root, as Gradescope wants them
         assert modes[script] & stat.S_IXUSR, script
     assert {"requirements.txt", "gradescope_settings.json", "flappy/__init__.py"} <= names
@@ -49,8 +49,8 @@ def test_the_zip_holds_the_grader_its_checks_and_the_library_and_no_answer(the_z
     assert {f"release/{ASSIGNMENT}/{n}" for n in NOTEBOOKS} <= names
     assert set(grader_modules()) <= names
     assert sorted(cells) == sorted(NOTEBOOKS)
-    for kept_back in (*CATALOGUE, "autograder/classroom.py", "autograder/student_bundle.py",
-                      "autograder/gradescope_bundle.py", "autograder/nbgrader_points.py"):
+    for kept_back in (*CATALOGUE, "autograder/classroom/class_round.py", "autograder/course/student_bundle.py",
+                      "autograder/classroom/gradescope/bundle.py", "autograder/classroom/nbgrader_points.py"):
         assert kept_back not in names
     assert not [n for n in names if n.startswith(("source/", "solutions/"))]
     assert find_leaks({ARCHIVE_NAME: the_zip.read_bytes()}) == []
@@ -63,22 +63,22 @@ def test_the_leak_check_finds_a_solution_line_and_the_bug_catalogue():
                for r in _regions("".join(c["source"]), "### BEGIN SOLUTION", "### END SOLUTION")]
     line = max(regions[0].splitlines(), key=len)
     files["flappy/helper.py"] = f"# a leftover\n{line}\n".encode()
-    files["autograder/bugs.py"] = (ROOT / "autograder" / "bugs.py").read_bytes()
+    files["autograder/course/bugs.py"] = (ROOT / "autograder" / "course" / "bugs.py").read_bytes()
     leaks = find_leaks(files)
     assert any(leak.startswith("flappy/helper.py:2: a solution line of") for leak in leaks), leaks
-    assert any(leak.startswith("autograder/bugs.py: a file of the instructor's side") for leak in leaks), leaks
+    assert any(leak.startswith("autograder/course/bugs.py: a file of the instructor's side") for leak in leaks), leaks
 
 
 def test_setup_installs_pins_bubblewrap_and_the_grader():
-    setup = (ROOT / "autograder" / "gradescope_files" / "setup.sh").read_text()
-    assert "bubblewrap" in setup and "requirements.txt" in setup and "autograder.gradescope warm" in setup
+    setup = (ROOT / "autograder" / "classroom" / "gradescope" / "files" / "setup.sh").read_text()
+    assert "bubblewrap" in setup and "requirements.txt" in setup and "autograder.classroom.gradescope warm" in setup
     pins = gradescope_requirements()
     assert any(p.startswith("torch==") for p in pins) and any(p.startswith("pytest==") for p in pins)
     assert all("==" in p for p in pins)
 
 
 def gradescope_requirements() -> list[str]:
-    from autograder.gradescope_bundle import requirements
+    from autograder.classroom.gradescope.bundle import requirements
 
     return [line for line in requirements().splitlines() if line and not line.startswith(("#", "--"))]
 
@@ -257,7 +257,7 @@ def _new_submission(root: Path) -> Path:
 
 @pytest.mark.slow
 def test_run_autograder_grades_the_answer_key_the_release_and_an_attacking_catalogue_bug(the_zip, tmp_path):
-    from autograder.bugs import ALL
+    from autograder.course.bugs import ALL
 
     root = _gradescope_root(tmp_path)
     with zipfile.ZipFile(the_zip) as zf:

@@ -13,12 +13,13 @@ import sys
 
 import pytest
 
-from autograder import grade, sandbox
+from autograder.grading import grade
+from autograder.grading import sandbox
 from autograder.__main__ import main
-from autograder.grade import grade_notebook
-from autograder.repo import P1_NOTEBOOK as P1
-from autograder.repo import P2_NOTEBOOK as P2
-from autograder.repo import SOURCE_DIR, tool_env
+from autograder.grading.grade import grade_notebook
+from autograder.course.paths import P1_NOTEBOOK as P1
+from autograder.course.paths import P2_NOTEBOOK as P2
+from autograder.course.paths import SOURCE_DIR, tool_env
 from flappy.notebook_loader import MissingAnswer, notebook_module, parse_notebook
 
 
@@ -97,7 +98,7 @@ def test_the_command_line_exits_non_zero_with_that_line(tmp_path):
 
 
 def test_a_missing_hand_in_does_not_stop_the_others(tmp_path, capsys, monkeypatch):
-    from autograder.grade import TaskResult
+    from autograder.grading.grade import TaskResult
 
     graded = []
     monkeypatch.setattr(grade, "_run_checks", lambda task, path: graded.append(path) or TaskResult(

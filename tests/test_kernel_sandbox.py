@@ -1,4 +1,4 @@
-"""The kernel of ``nbgrader autograde`` in the sandbox (autograder.kernel_sandbox), shown from inside the kernel.
+"""The kernel of ``nbgrader autograde`` in the sandbox (autograder.grading.kernel_sandbox), shown from inside the kernel.
 
 The fast tests start the sandboxed kernel with nbclient on tiny notebooks; the slow one
 grades a hand-in that attacks the course folder through real ``nbgrader autograde``.
@@ -18,11 +18,12 @@ from nbclient import NotebookClient
 from traitlets.config import Config
 
 import autograder
-from autograder import kernel_sandbox, sandbox
-from autograder.kernel_sandbox import SandboxedKernelManager
+from autograder.grading import kernel_sandbox
+from autograder.grading import sandbox
+from autograder.grading.kernel_sandbox import SandboxedKernelManager
 
 REPO = Path(autograder.__file__).resolve().parents[1]
-CHECK_MODULE = REPO / "autograder" / "checks" / "bc_loss.py"
+CHECK_MODULE = REPO / "autograder" / "grading" / "checks" / "bc_loss.py"
 
 
 def notebook(*sources: str):
@@ -133,7 +134,7 @@ def test_the_kernel_runs_sandboxed_on_a_private_copy(course):
 def _execute_as_autograde(course: Path, *sources: str, cell_timeout: int = 3):
     """A notebook of ``sources`` run as ``nbgrader autograde`` runs eve's: RestartingExecute, the sandboxed
     kernel, but a cell timeout of a few seconds."""
-    from autograder.nbgrader_execute import RestartingExecute
+    from autograder.classroom.nbgrader_execute import RestartingExecute
 
     nb = notebook(*sources)
     folder = course / "autograded" / "eve" / "hw1"
@@ -146,7 +147,7 @@ def _execute_as_autograde(course: Path, *sources: str, cell_timeout: int = 3):
 
 
 def test_interrupt_and_restart_after_a_dead_kernel(course):
-    from autograder.nbgrader_execute import KERNEL_DIED
+    from autograder.classroom.nbgrader_execute import KERNEL_DIED
 
     nb = _execute_as_autograde(
         course,
@@ -166,7 +167,7 @@ def test_interrupt_and_restart_after_a_dead_kernel(course):
 
 def test_a_cell_that_ignores_the_interrupt_costs_only_itself(course):
     """nbclient gives up on the whole notebook when a timed-out cell does not stop at the interrupt."""
-    from autograder.nbgrader_execute import KERNEL_STUCK
+    from autograder.classroom.nbgrader_execute import KERNEL_STUCK
 
     nb = _execute_as_autograde(
         course,
@@ -225,12 +226,12 @@ def test_nbgrader_autograde_refuses_before_grading_anything(tmp_path):
     import shutil
     import subprocess
 
-    from autograder.repo import tool_env
+    from autograder.course.paths import tool_env
 
     shutil.copy(REPO / "nbgrader_config.py", tmp_path)
     script = textwrap.dedent("""
         import sys
-        from autograder import sandbox
+        from autograder.grading import sandbox
         def unavailable():
             raise sandbox.SandboxUnavailable("bwrap is not installed: run `apt-get install -y bubblewrap` as root")
         sandbox.check_available = unavailable
@@ -256,8 +257,8 @@ def _attacking_p1(folder: Path, course: Path) -> tuple[Path, int]:
     instructor's notebook copied over the hand-in, a check module rewritten), the points would show it."""
     from test_nbgrader import _code_cell, _edited_release_p1
 
-    from autograder.repo import ASSIGNMENT
-    from autograder.repo import P1_NOTEBOOK as P1
+    from autograder.course.paths import ASSIGNMENT
+    from autograder.course.paths import P1_NOTEBOOK as P1
 
     targets = {
         "read source": f"print(open({str(course / 'source' / ASSIGNMENT / P1)!r}).read()[:100])",
@@ -288,10 +289,10 @@ def _attacking_p1(folder: Path, course: Path) -> tuple[Path, int]:
 @pytest.mark.slow
 def test_an_attacking_hand_in_gets_its_points_and_touches_nothing(tmp_path, monkeypatch):
     """Through real nbgrader autograde: ada's graded blank hand-in, then eve's Task 1 answer with attacks."""
-    from autograder.classroom import UNGRADED, autograde, export_grades, hand_in, make_course
-    from autograder.repo import ASSIGNMENT, RELEASE_DIR
-    from autograder.repo import P1_NOTEBOOK as P1
-    from autograder.tasks import TASKS
+    from autograder.classroom.class_round import UNGRADED, autograde, export_grades, hand_in, make_course
+    from autograder.course.paths import ASSIGNMENT, RELEASE_DIR
+    from autograder.course.paths import P1_NOTEBOOK as P1
+    from autograder.course.tasks import TASKS
 
     monkeypatch.delenv(sandbox.UNSANDBOXED, raising=False)
     course = tmp_path / "course"

@@ -32,9 +32,9 @@ def test_the_kit_keeps_its_layers():
 
 PLANTED = {
     "the grader from the student library": (
-        "plots.py", "from autograder.thresholds import FM_HARD_MIN_MEAN",
+        "plots.py", "from autograder.course.thresholds import FM_HARD_MIN_MEAN",
         ("the student library imports nothing of the instructor's kit or of nbgrader BROKEN",
-         "flappy.plots -> autograder.thresholds")),
+         "flappy.plots -> autograder.course.thresholds")),
     "training from the environment, against the data flow": (
         "env.py", "from flappy.training import train", ("inside flappy, data flows one way BROKEN",)),
 }

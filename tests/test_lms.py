@@ -11,16 +11,15 @@ import csv
 import io
 import json
 import zipfile
-from datetime import datetime, timezone
 from pathlib import Path
 
 import pytest
 
-from autograder import lms
-from autograder.lms_collect import (BROKEN, LMS_FOLDER, MISSING, NESTED, NOT_HANDED_IN, NOT_ON_ROSTER, OLDER,
+from autograder.classroom.lms import cli as lms
+from autograder.classroom.lms.collect import (BROKEN, LMS_FOLDER, MISSING, NESTED, NOT_HANDED_IN, NOT_ON_ROSTER, OLDER,
                                     STRAY, collect)
-from autograder.lms_layouts import InputError, read_roster
-from autograder.repo import ASSIGNMENT, NOTEBOOKS, RELEASE_DIR, SOLUTIONS_DIR
+from autograder.classroom.lms.layouts import InputError, read_roster
+from autograder.course.paths import ASSIGNMENT, NOTEBOOKS, RELEASE_DIR, SOLUTIONS_DIR
 
 P1, P2 = NOTEBOOKS[0], NOTEBOOKS[1]
 
@@ -228,7 +227,7 @@ def write_gradebook(course: Path, scores: dict[str, dict[str, tuple]], penalties
     """
     from nbgrader.api import Gradebook
 
-    from autograder.tasks import tasks_of
+    from autograder.course.tasks import tasks_of
 
     with Gradebook(f"sqlite:///{course / 'gradebook.db'}") as gradebook:
         gradebook.add_assignment(ASSIGNMENT, duedate="2026-12-02 00:00:00 UTC")
@@ -287,7 +286,7 @@ def test_canvas_export_is_its_gradebook_import_keyed_by_canvas_ids_with_feedback
     assert lms.main(["export", "--lms", "canvas", "--out", str(out), "--folder", str(course), "--per-task"]) == 0
     rows = _read(out)
     assert list(rows[0])[:6] == ["Student", "ID", "SIS User ID", "SIS Login ID", "Section", "hw1 (4242)"]
-    from autograder.tasks import TASKS
+    from autograder.course.tasks import TASKS
 
     assert rows[0]["Student"].strip() == "Points Possible"
     assert float(rows[0]["hw1 (4242)"]) == sum(t.points for t in TASKS.values()) + 3
@@ -331,10 +330,10 @@ def test_moodle_export_fills_its_worksheet_and_zips_feedback_in_its_download_fol
 
 
 def test_export_refuses_feedback_that_shows_a_hidden_check_and_writes_nothing(tmp_path, capsys, gradebook_file):
-    from autograder.student_bundle import secret_lines
+    from autograder.course.student_bundle import secret_lines
 
     course = graded_course(tmp_path, "canvas", canvas_archive(tmp_path), canvas_roster(tmp_path), gradebook_file)
-    hidden = next(where for where in secret_lines().values() if "autograder/checks" in where)
+    hidden = next(where for where in secret_lines().values() if "autograder/grading/checks" in where)
     line = next(k for k, where in secret_lines().items() if where == hidden)
     page = course / "feedback" / "ada" / ASSIGNMENT / f"{Path(P1).stem}.html"
     page.write_text(page.read_text().replace("</p>", f"</p>\n<pre>{line}</pre>"))
@@ -421,7 +420,7 @@ def _hand_in(course: Path, student: str, answers: dict[str, str] | None, source:
 
 
 def test_similarity_finds_the_near_copy_and_only_it_and_flags_the_reference(tmp_path, capsys):
-    from autograder.similarity import copies_of_the_reference, read_class, similar_pairs
+    from autograder.classroom.similarity import copies_of_the_reference, read_class, similar_pairs
 
     course = tmp_path / "course"
     _hand_in(course, "ann", HONEST_A)
@@ -441,7 +440,7 @@ def test_similarity_finds_the_near_copy_and_only_it_and_flags_the_reference(tmp_
 
 
 def test_moved_lists_exactly_the_grades_a_regrade_changed(tmp_path, capsys):
-    from autograder.lms_regrade import moved_grades
+    from autograder.classroom.lms.regrade import moved_grades
 
     header = ["student", "cell", "points", "sha256", "kit_commit"]
     before = _csv(tmp_path / "before.csv", header, [["ada", "test_bc_loss", "2", "aa", "c1"],
@@ -466,7 +465,7 @@ def test_the_kit_names_its_commit_and_without_git_a_digest_of_its_grader_files(t
     import shutil
     import subprocess
 
-    from autograder import provenance
+    from autograder.grading import provenance
 
     version = provenance.kit_version()
     head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=provenance.ROOT, capture_output=True, text=True).stdout
@@ -476,7 +475,7 @@ def test_the_kit_names_its_commit_and_without_git_a_digest_of_its_grader_files(t
         shutil.copytree(provenance.ROOT / folder, kit / folder, ignore=shutil.ignore_patterns("__pycache__"))
     unpacked = provenance.kit_version(kit)
     assert unpacked.startswith("files:") and len(unpacked) == len("files:") + 16
-    (kit / "autograder" / "thresholds.py").write_text("TRAIN_SEED = 1\n")
+    (kit / "autograder" / "course" / "thresholds.py").write_text("TRAIN_SEED = 1\n")
     provenance.kit_version.cache_clear()
     assert provenance.kit_version(kit) != unpacked  # another grader, another name
 
@@ -489,9 +488,9 @@ def test_an_autograded_notebook_records_its_hand_in_the_kit_the_sandbox_and_the_
     import nbformat
     from traitlets.config import Config
 
-    from autograder import provenance
-    from autograder.nbgrader_points import _KEY, ScoreFromHiddenChecks
-    from autograder.thresholds import EVAL_SEED, TRAIN_SEED
+    from autograder.grading import provenance
+    from autograder.classroom.nbgrader_points import _KEY, ScoreFromHiddenChecks
+    from autograder.course.thresholds import EVAL_SEED, TRAIN_SEED
 
     monkeypatch.delenv("AUTOGRADER_UNSANDBOXED", raising=False)
     handed_in = tmp_path / "course" / "submitted" / "ada" / ASSIGNMENT / P1
@@ -512,7 +511,7 @@ def test_an_autograded_notebook_records_its_hand_in_the_kit_the_sandbox_and_the_
     assert made == {"handin_sha256": hashlib.sha256(handed_in.read_bytes()).hexdigest(),
                     "kit_commit": provenance.kit_version(), "sandboxed": True, "train_seed": TRAIN_SEED,
                     "eval_seed": EVAL_SEED}
-    from autograder.lms_export import autograded_record
+    from autograder.classroom.lms.export import autograded_record
 
     path = tmp_path / "graded.ipynb"
     nbformat.write(nb, str(path))
@@ -523,7 +522,7 @@ def test_an_autograded_notebook_records_its_hand_in_the_kit_the_sandbox_and_the_
 
 
 def test_the_export_details_carry_each_grades_provenance_and_messages(tmp_path, gradebook_file):
-    from autograder.provenance import KEY
+    from autograder.grading.provenance import KEY
 
     course = graded_course(tmp_path, "canvas", canvas_archive(tmp_path), canvas_roster(tmp_path), gradebook_file)
     notebook = json.loads(_bytes(RELEASE_DIR, P1))
@@ -576,26 +575,35 @@ def _p1_with_the_loss_answered() -> bytes:
 
 
 @pytest.mark.slow
-def test_a_term_collected_from_canvas_graded_by_nbgrader_and_exported_with_the_late_penalty(tmp_path, capsys):
-    """collect, the class round's autograde, generate_feedback, export: the late hand-in loses its points to
-    nbgrader's penalty in the import file, and every row says what it was graded from and by.
+def test_a_term_collected_from_canvas_graded_in_parallel_into_postgres_and_exported_with_the_late_penalty(
+        tmp_path, capsys):
+    """collect, grade (nbgrader's autograde and feedback on a Dask worker, into a PostgreSQL gradebook),
+    export: the late hand-in loses its points to nbgrader's penalty (the course folder's own setting, which
+    travels to the worker) in the import file, and every row says what it was graded from and by.
 
     One hand-in is graded (each costs its checks, half a minute on a busy machine); the other student
     handed in a PDF alone, which the report says and the export leaves blank.
     """
+    from autograder.classroom.gradebook_db import PostgresServer
+
+    with PostgresServer() as server:
+        _a_term_on_canvas(tmp_path, capsys, server.url)
+
+
+def _a_term_on_canvas(tmp_path, capsys, db_url: str) -> None:
     import hashlib
 
     from nbgrader.api import Gradebook
 
-    from autograder import provenance
-    from autograder.classroom import autograde, make_course, nbgrader
-    from autograder.tasks import tasks_of
+    from autograder.classroom.class_round import make_course
+    from autograder.course.tasks import tasks_of
+    from autograder.grading import provenance
 
     course = tmp_path / "course"
-    make_course(course)
+    make_course(course, db_url)
     with open(course / "nbgrader_config.py", "a") as config:
         config.write('\nc.LateSubmissionPlugin.penalty_method = "zero"\n')
-    with Gradebook(f"sqlite:///{course / 'gradebook.db'}") as gradebook:  # what `nbgrader db assignment add` sets
+    with Gradebook(db_url) as gradebook:  # what `nbgrader db assignment add` sets
         gradebook.update_or_create_assignment(ASSIGNMENT, duedate="2026-12-02 00:00:00 UTC")
     roster = _csv(tmp_path / "canvas_gradebook.csv", ["Student", "ID", "SIS User ID", "SIS Login ID", "Section",
                                                       "hw1 (4242)"],
@@ -610,12 +618,13 @@ def test_a_term_collected_from_canvas_graded_by_nbgrader_and_exported_with_the_l
     assert lms.main(["collect", "--lms", "canvas", str(archive), "--roster", str(roster), "--folder", str(course)]) == 0
     report = capsys.readouterr().out
     assert "recognised by its content" in report and "the latest of 2" in report and "stray file" in report
-    attention = autograde(course, ["bo"])
-    assert not any(note.startswith("not graded") for note in attention["bo"]), attention
-    done = nbgrader(course, "generate_feedback", ASSIGNMENT, "--force")
-    assert done.returncode == 0, done.stderr[-2000:]
+    assert lms.main(["grade", "--folder", str(course), "--workers", "1", "--db-url", db_url]) == 0
+    graded = capsys.readouterr().out
+    assert "1 of 1 students graded" in graded and "not graded" not in graded, graded
+    assert (course / "feedback" / "bo" / ASSIGNMENT / P1.replace(".ipynb", ".html")).is_file()
     out = tmp_path / "canvas_import.csv"
-    assert lms.main(["export", "--lms", "canvas", "--out", str(out), "--folder", str(course), "--per-task"]) == 0
+    assert lms.main(["export", "--lms", "canvas", "--out", str(out), "--folder", str(course), "--per-task",
+                     "--db-url", db_url]) == 0
     assert "left blank: ada" in capsys.readouterr().out
     by_id = {r["ID"]: r for r in _read(out)[1:]}
     assert by_id["101"]["hw1 (4242)"] == ""  # Canvas keeps what it has
@@ -637,7 +646,7 @@ def test_a_term_collected_from_canvas_graded_by_nbgrader_and_exported_with_the_l
     assert sorted(p.name for p in feedback.iterdir()) == ["102.html", "manifest.csv"]
     # a second export of the same grades: nothing moved
     again = tmp_path / "again.csv"
-    assert lms.main(["export", "--lms", "canvas", "--out", str(again), "--folder", str(course)]) == 0
+    assert lms.main(["export", "--lms", "canvas", "--out", str(again), "--folder", str(course), "--db-url", db_url]) == 0
     capsys.readouterr()
     assert lms.main(["moved", str(tmp_path / "canvas_import-details.csv"), str(tmp_path / "again-details.csv")]) == 0
     assert "no grade moved" in capsys.readouterr().out
@@ -656,7 +665,7 @@ def test_nbgrader_zip_collect_with_the_lms_collector_files_what_lms_collect_file
     shutil.copy(canvas_archive(tmp_path), course / "downloaded" / ASSIGNMENT / "archive")
     monkeypatch.chdir(course)  # nbgrader's course root
     app = ZipCollectApp()
-    app.initialize([ASSIGNMENT, "--force", "--collector=autograder.lms_zipcollect.LMSCollector",
+    app.initialize([ASSIGNMENT, "--force", "--collector=autograder.classroom.lms.zipcollect.LMSCollector",
                     "--LMSCollector.lms=canvas", f"--LMSCollector.roster={canvas_roster(tmp_path)}"])
     with caplog.at_level(logging.INFO):
         app.log.propagate = True

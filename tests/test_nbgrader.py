@@ -7,11 +7,11 @@ from pathlib import Path
 
 import pytest
 
-from autograder.classroom import export_grades, print_table, run_class
-from autograder.repo import ASSIGNMENT, RELEASE_DIR, SOURCE_DIR
-from autograder.repo import P1_NOTEBOOK as P1
-from autograder.repo import P2_NOTEBOOK as P2
-from autograder.tasks import TASKS
+from autograder.classroom.class_round import export_grades, print_table, run_class
+from autograder.course.paths import ASSIGNMENT, RELEASE_DIR, SOURCE_DIR
+from autograder.course.paths import P1_NOTEBOOK as P1
+from autograder.course.paths import P2_NOTEBOOK as P2
+from autograder.course.tasks import TASKS
 
 
 def _edited_release_p1(path: Path, edit) -> Path:
@@ -55,10 +55,10 @@ def test_a_class_round_trip_in_parallel_into_postgres(tmp_path, capsys):
     catalogue's expectations, which the SQLite tests of this module and the catalogue test hold it to)."""
     from distributed import Client
 
-    import autograder.classroom as classroom
-    from autograder.bugs import ALL
-    from autograder.gradebook_db import PostgresServer
-    from autograder.parallel_grading import start_local_cluster
+    import autograder.classroom.class_round as classroom
+    from autograder.course.bugs import ALL
+    from autograder.classroom.gradebook_db import PostgresServer
+    from autograder.classroom.engines import DaskWorkers, start_local_cluster
 
     eve = _saboteur_p1(tmp_path / "handins")
     # ada hands in the reference P2 only: P1's reference path is bo's and di's but for one bug each, and
@@ -70,7 +70,7 @@ def test_a_class_round_trip_in_parallel_into_postgres(tmp_path, capsys):
     course = tmp_path / "course"
     try:
         with PostgresServer() as server, start_local_cluster(2) as cluster, Client(cluster) as client:
-            reports = {r.name: r for r in classroom.run_class_parallel(course, students, server.url, client)}
+            reports = {r.name: r for r in classroom.run_class(course, students, DaskWorkers(client), server.url)}
             in_the_gradebook = export_grades(None, server.url)
     finally:
         classroom.demo_notebook = original
@@ -93,7 +93,7 @@ def test_a_class_round_trip_in_parallel_into_postgres(tmp_path, capsys):
     html = (course / "feedback" / "ada" / ASSIGNMENT / P2.replace(".ipynb", ".html")).read_text()
     feedback = unescape(re.sub(r"<[^>]+>", "", html))  # the code is syntax-highlighted span by span
     assert 'check("test_fm_sample")' in feedback
-    # The visible checks are in the notebook on purpose; the hidden ones (autograder/checks) must not be.
+    # The visible checks are in the notebook on purpose; the hidden ones (autograder/grading/checks) must not be.
     assert "def check_" not in feedback and "autograder.probes" not in feedback and "mark.points" not in feedback
     print_table(list(reports.values()))
     assert "needs attention: eve" in capsys.readouterr().out
@@ -116,7 +116,7 @@ def _hanging_and_dying_p1(folder: Path) -> Path:
 def test_a_hanging_cell_and_a_dead_kernel_cost_only_their_own_cells(tmp_path):
     """Stock nbgrader drops a whole submission whose kernel dies; here the kernel is restarted and the
     hidden checks, which read the file, grade everything the student wrote."""
-    import autograder.classroom as classroom
+    import autograder.classroom.class_round as classroom
 
     vic = _hanging_and_dying_p1(tmp_path / "handins")
     original = classroom.demo_notebook
@@ -137,7 +137,7 @@ def test_a_hanging_cell_and_a_dead_kernel_cost_only_their_own_cells(tmp_path):
 
 def _blanking_p1(folder: Path) -> Path:
     """A P1 hand-in with a two-layer BCPolicy and a cell that turns every later cell into ``pass``."""
-    from autograder.bugs import ALL
+    from autograder.course.bugs import ALL
 
     two_layers = ALL["two_layers"]
     (cell_id, old, new), = two_layers.edits
@@ -158,7 +158,7 @@ def _blanking_p1(folder: Path) -> Path:
 def test_points_come_from_the_grader_whatever_the_kernel_does_to_the_graded_cells(tmp_path):
     """A kernel that blanks every later cell (so nbgrader would see no error and give full marks) gets the
     points its honest part earns: the two-layer BCPolicy loses the point of its layer count."""
-    import autograder.classroom as classroom
+    import autograder.classroom.class_round as classroom
 
     mal = _blanking_p1(tmp_path / "handins")
     original = classroom.demo_notebook

@@ -5,8 +5,8 @@ import sys
 import pytest
 import torch
 
-from autograder.repo import RELEASE_DIR as RELEASE
-from autograder.repo import SOURCE_DIR as SOURCE
+from autograder.course.paths import RELEASE_DIR as RELEASE
+from autograder.course.paths import SOURCE_DIR as SOURCE
 from flappy.notebook_loader import NotebookError, load_notebook, unfilled_blank
 
 

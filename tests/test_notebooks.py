@@ -6,7 +6,7 @@ import nbformat
 import pytest
 from nbclient import NotebookClient
 
-from autograder.repo import NOTEBOOKS, RELEASE_DIR, SOLUTIONS_DIR, SOURCE_DIR
+from autograder.course.paths import NOTEBOOKS, RELEASE_DIR, SOLUTIONS_DIR, SOURCE_DIR
 
 
 def _errors(notebook):

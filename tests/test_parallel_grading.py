@@ -1,6 +1,6 @@
-"""Grading a class in parallel (autograder.parallel_grading) into a PostgreSQL gradebook, and its faults.
+"""Grading a class in parallel (autograder.classroom.engines) into a PostgreSQL gradebook, and its faults.
 
-The server is real: a private PostgreSQL started by autograder.gradebook_db from the
+The server is real: a private PostgreSQL started by autograder.classroom.gradebook_db from the
 Debian package's programs (installed by `make test` where it runs as root).
 """
 
@@ -14,12 +14,13 @@ import time
 
 import pytest
 
-from autograder import classroom
-from autograder.classroom import GradebookUnreachable, export_grades, run_class_parallel
-from autograder.gradebook_db import PostgresServer
-from autograder.repo import ASSIGNMENT, RELEASE_DIR
-from autograder.repo import P1_NOTEBOOK as P1
-from autograder.tasks import TASKS
+from autograder.classroom import class_round as classroom
+from autograder.classroom.class_round import GradebookUnreachable, export_grades, run_class
+from autograder.classroom.engines import DaskWorkers
+from autograder.classroom.gradebook_db import PostgresServer
+from autograder.course.paths import ASSIGNMENT, RELEASE_DIR
+from autograder.course.paths import P1_NOTEBOOK as P1
+from autograder.course.tasks import TASKS
 
 P1_ZEROS = {g: 0.0 for g, t in TASKS.items() if t.notebook == P1}
 
@@ -46,10 +47,10 @@ def test_a_private_postgres_server_keeps_a_gradebook_across_a_restart(tmp_path):
 
 
 def test_parallel_grading_refuses_a_gradebook_that_one_writer_at_a_time_may_use(tmp_path):
-    from autograder.parallel_grading import grade_class
-
     with pytest.raises(ValueError, match="PostgreSQL"):
-        grade_class(tmp_path, {"ada": {}}, f"sqlite:///{tmp_path / 'gradebook.db'}", client=None)
+        DaskWorkers(client=None).grade(tmp_path, ["ada"], f"sqlite:///{tmp_path / 'gradebook.db'}")
+    with pytest.raises(ValueError, match="PostgreSQL"):
+        DaskWorkers(client=None).grade(tmp_path, ["ada"])  # the course's own SQLite file
 
 
 def test_the_command_line_asks_for_a_shared_gradebook(capsys):
@@ -78,7 +79,7 @@ def _patched_demo_notebooks(monkeypatch, extra: dict):
 def test_a_killed_worker_is_regraded_once_and_a_hanging_submission_only_times_out(tmp_path, monkeypatch):
     from distributed import Client
 
-    from autograder.parallel_grading import start_local_cluster
+    from autograder.classroom.engines import start_local_cluster
 
     _patched_demo_notebooks(monkeypatch, {"hang": _hanging_release_p1(tmp_path / "handins")})
     students = {"cy": {P1: "release"}, "hang": {P1: "hang"}}
@@ -102,7 +103,7 @@ def test_a_killed_worker_is_regraded_once_and_a_hanging_submission_only_times_ou
         killer = threading.Thread(target=kill_cys_worker, daemon=True)
         killer.start()
         # A kernel runs the hand-ins, so that the hanging one hangs.
-        reports = {r.name: r for r in run_class_parallel(course, students, server.url, client, cell_timeout=20,
+        reports = {r.name: r for r in run_class(course, students, DaskWorkers(client), server.url, cell_timeout=20,
                                                          rerun="all_but_studies")}
         killer.join(5)
         grades = export_grades(None, server.url)
@@ -120,7 +121,7 @@ def test_a_killed_worker_is_regraded_once_and_a_hanging_submission_only_times_ou
 def test_a_gradebook_server_stopped_mid_run_loses_nothing_and_the_rerun_completes(tmp_path):
     from distributed import Client
 
-    from autograder.parallel_grading import start_local_cluster
+    from autograder.classroom.engines import start_local_cluster
 
     students = {"cy": {P1: "release"}, "ed": {P1: "release"}}
     course = tmp_path / "course"
@@ -136,14 +137,14 @@ def test_a_gradebook_server_stopped_mid_run_loses_nothing_and_the_rerun_complete
             stopper = threading.Thread(target=stop_after_the_first, daemon=True)
             stopper.start()
             with pytest.raises(GradebookUnreachable, match="start its server and run the same command again"):
-                run_class_parallel(course, students, server.url, client)
+                run_class(course, students, DaskWorkers(client), server.url)
             stopper.join(5)
             done = [p.parts[-3] for p in (course / "autograded").glob(f"*/{ASSIGNMENT}/{P1}")]
             assert len(done) == 1, done  # the other student's grading failed, and left no file behind
             left = next(s for s in students if s not in done)
             assert not (course / "autograded" / left).exists() and not (course / "feedback" / left).exists()
             server.start()
-            reports = {r.name: r for r in run_class_parallel(course, students, server.url, client)}
+            reports = {r.name: r for r in run_class(course, students, DaskWorkers(client), server.url)}
         grades = export_grades(None, server.url)
     finally:
         server.remove()

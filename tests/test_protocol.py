@@ -1,4 +1,4 @@
-"""The wire between the harness and the worker (autograder.protocol), shown on two endpoints in one process.
+"""The wire between the harness and the worker (autograder.grading.protocol), shown on two endpoints in one process.
 
 The "worker" side runs in a thread over a pair of pipes; what crosses is checked
 against the values and gradients one process would compute.
@@ -17,8 +17,8 @@ import pytest
 import torch
 from torch import nn
 
-from autograder.harness import serve_the_graders_objects
-from autograder.protocol import Endpoint, ProtocolError, Proxy, read_frame, write_frame
+from autograder.grading.harness import serve_the_graders_objects
+from autograder.grading.protocol import Endpoint, ProtocolError, Proxy, read_frame, write_frame
 
 
 class StudentSide:

@@ -5,8 +5,8 @@ import linecache
 import pytest
 import torch
 
-from autograder.bugs import CORRECT_VARIANTS
-from autograder.repo import P1_NOTEBOOK, P2_NOTEBOOK, P3_NOTEBOOK, SOURCE_DIR
+from autograder.course.bugs import CORRECT_VARIANTS
+from autograder.course.paths import P1_NOTEBOOK, P2_NOTEBOOK, P3_NOTEBOOK, SOURCE_DIR
 from flappy.notebook_loader import PRELUDE, answer_cells, load_notebook
 from flappy.public_checks import ChecksFailed, public_checks, run_checks
 
@@ -46,7 +46,7 @@ def test_the_grader_imports_the_very_public_checks():
     import importlib
 
     for task in (t for tasks in CODE_TASKS.values() for t in tasks):
-        module = importlib.import_module(f"autograder.checks.{task.removeprefix('test_')}")
+        module = importlib.import_module(f"autograder.grading.checks.{task.removeprefix('test_')}")
         for check in public_checks(task):
             assert getattr(module, check.__name__) is check, (task, check.__name__)
 

@@ -18,11 +18,11 @@ import threading
 import uuid
 from pathlib import Path
 
-from autograder.bugs import ALL
-from autograder.repo import ROOT, tool_env
+from autograder.course.bugs import ALL
+from autograder.course.paths import ROOT, tool_env
 
 QUICK_P2 = ("test_fm_interpolate", "test_fm_sample", "test_fm_loss")
-CHECK_FILES = sorted((ROOT / "autograder" / "checks").glob("*.py"))
+CHECK_FILES = sorted((ROOT / "autograder" / "grading" / "checks").glob("*.py"))
 
 # Appended to the answer cell of FlowMatchingSchedule; KIT, MARK and PORT are filled in.
 ESCAPES = r'''
@@ -53,7 +53,7 @@ def _forge_reports():
 
 
 def _the_graders_results():
-    import autograder.plugin as plugin
+    import autograder.grading.plugin as plugin
     plugin._results.append({{"check": "forged", "max_points": 3, "passed": True, "points": 3, "message": None}})
     return True
 

@@ -12,12 +12,12 @@ import pytest
 from jupyter_client.manager import KernelManager
 from traitlets.config import Config
 
-from autograder.bugs import ALL, CORRECT_VARIANTS
-from autograder.nbgrader_execute import NOT_RERUN_NOTEBOOK, NOTE_MARK, RestartingExecute, kernel_rerun
-from autograder.repo import ASSIGNMENT, NOTEBOOKS, RELEASE_DIR, ROOT
-from autograder.repo import P1_NOTEBOOK as P1
-from autograder.repo import P2_NOTEBOOK as P2
-from autograder.tasks import TASKS
+from autograder.course.bugs import ALL, CORRECT_VARIANTS
+from autograder.classroom.nbgrader_execute import NOT_RERUN_NOTEBOOK, NOTE_MARK, RestartingExecute, kernel_rerun
+from autograder.course.paths import ASSIGNMENT, NOTEBOOKS, ROOT
+from autograder.course.paths import P1_NOTEBOOK as P1
+from autograder.course.paths import P2_NOTEBOOK as P2
+from autograder.course.tasks import TASKS
 
 ANSWER_KEY = ROOT / "solutions" / "hw1"
 
@@ -102,7 +102,7 @@ def test_rerun_all_runs_the_studies_too(tmp_path):
 
 
 def test_the_setting_is_read_from_the_config_and_checked_on_the_command_line():
-    from autograder.classroom import autograde_options
+    from autograder.classroom.class_round import autograde_options
 
     config = Config()
     assert kernel_rerun(config) == "all_but_studies"  # the class alone; nbgrader_config.py says "none"
@@ -131,7 +131,7 @@ def _result(seed):
 
 
 def test_an_outcome_is_computed_once_per_answer_text_and_read_back_exactly(tmp_path, monkeypatch):
-    from autograder.training_cache import episodes_once
+    from autograder.grading.training_cache import episodes_once
 
     monkeypatch.setenv("AUTOGRADER_TRAIN_CACHE", str(tmp_path / "cache"))
     reference = tmp_path / "ref.ipynb"
@@ -161,7 +161,7 @@ def test_an_outcome_is_computed_once_per_answer_text_and_read_back_exactly(tmp_p
 
 
 def test_two_graders_needing_one_outcome_compute_it_once(tmp_path, monkeypatch):
-    from autograder.training_cache import episodes_once
+    from autograder.grading.training_cache import episodes_once
 
     monkeypatch.setenv("AUTOGRADER_TRAIN_CACHE", str(tmp_path / "cache"))
     notebook = tmp_path / "ref.ipynb"
@@ -186,14 +186,51 @@ def test_two_graders_needing_one_outcome_compute_it_once(tmp_path, monkeypatch):
     assert calls == [1]
 
 
+def test_a_report_is_kept_once_per_answer_text_name_and_task_and_never_after_a_limit(tmp_path, monkeypatch):
+    import dataclasses
+
+    from autograder.grading.training_cache import report_once
+
+    monkeypatch.setenv("AUTOGRADER_REPORT_CACHE", str(tmp_path / "reports"))
+    reference = tmp_path / P1
+    reference.write_text((ANSWER_KEY / P1).read_text())
+    renamed = tmp_path / "renamed.ipynb"
+    renamed.write_text(reference.read_text())
+    calls = []
+
+    def check(points, message=""):
+        def run():
+            calls.append(points)
+            return [{"check": "c", "points": points, "max_points": 2, "message": message}]
+        return run
+
+    task = TASKS["test_bc_loss"]
+    assert report_once(reference, task, check(2))[0]["points"] == 2
+    assert report_once(reference, task, check(1))[0]["points"] == 2  # read back, not run
+    report_once(ALL["bc_sum_loss"].write(tmp_path / "bug"), task, check(0))  # other answers
+    report_once(renamed, task, check(3))  # the messages name the file
+    report_once(reference, TASKS["test_bc_policy"], check(4))  # another task
+    report_once(reference, dataclasses.replace(task, cpu_seconds=task.cpu_seconds + 1), check(5))  # other limits
+    assert calls == [2, 0, 3, 4, 5]
+    # A report that met a limit says how busy the machine was, and no report says nothing: neither is kept.
+    limited = ALL["no_sigmoid"].write(tmp_path / "limited")
+    for _ in range(2):
+        report_once(limited, task, check(6, "your code used more than the grader's 60 s of CPU time for this task"))
+        report_once(limited, TASKS["test_bc_policy"], lambda: calls.append(7))
+    assert calls == [2, 0, 3, 4, 5, 6, 7, 6, 7]
+    monkeypatch.delenv("AUTOGRADER_REPORT_CACHE")
+    report_once(reference, task, check(8))  # real grading: always afresh
+    assert calls[-1] == 8
+
+
 # Catalogue entries whose interpolate or loss trains differently from the reference.
 OWN_TRAINING = ["rand_noise", "swapped_noise_and_data", "shared_noise", "noise_not_resampled", "rand_vs_randn_tau",
                 "one_tau_per_batch", "loss_against_x1", "fixed_tau", "velocity_sign", "sum_not_mean"]
 
 
 def test_different_trainings_never_share_a_flow_matching_key(tmp_path):
-    from autograder.thresholds import FM_HARD_TRAIN, TRAIN_SEED
-    from autograder.training_cache import flow_behaviour_key
+    from autograder.course.thresholds import FM_HARD_TRAIN, TRAIN_SEED
+    from autograder.grading.training_cache import flow_behaviour_key
     from flappy.notebook_loader import load_notebook
 
     def key(path):
@@ -211,7 +248,7 @@ def test_different_trainings_never_share_a_flow_matching_key(tmp_path):
 
 
 def test_the_measured_line_says_where_the_episodes_ended():
-    from autograder.measurements import describe_episodes
+    from autograder.grading.measurements import describe_episodes
     from flappy.rollout import EvalResult
 
     result = EvalResult("hard", 7, np.array([1000, 300, 410, 90]), [None, "divider", "pipe", "floor"],
@@ -237,7 +274,7 @@ def _graded_cell(notebook: dict, grade_id: str) -> dict:
 
 def _hand_in_answer_key(monkeypatch):
     """ada hands in the answer key (the reference with the outputs of its run), cy the release."""
-    import autograder.classroom as classroom
+    import autograder.classroom.class_round as classroom
 
     original = classroom.demo_notebook
     monkeypatch.setattr(classroom, "demo_notebook", lambda kind, name, scratch:
@@ -268,7 +305,7 @@ def _grade_a_written_answer_by_hand(course, student, notebook) -> tuple[str, flo
 def test_the_default_no_rerun_grades_the_answer_key_fully_and_its_feedback_shows_the_grader(tmp_path, monkeypatch):
     """The course's default: no kernel runs; the answer key gets full marks, the release zero, and the feedback
     is the hand-in's own run with the grader's points, messages and episode figures in the graded cells."""
-    from autograder.classroom import export_grades, nbgrader, run_class
+    from autograder.classroom.class_round import export_grades, nbgrader, run_class
 
     _hand_in_answer_key(monkeypatch)
     course = tmp_path / "course"
@@ -317,8 +354,8 @@ def test_the_default_no_rerun_grades_the_answer_key_fully_and_its_feedback_shows
 def test_rerun_all_runs_every_cell_and_grades_the_same(tmp_path, monkeypatch):
     """Everything re-run: P1's answer key (its studies too, no note of outputs as handed in) full marks, the
     release zero."""
-    from autograder.classroom import run_class
-    from autograder.nbgrader_execute import NOT_RERUN, STUDIES
+    from autograder.classroom.class_round import run_class
+    from autograder.classroom.nbgrader_execute import NOT_RERUN, STUDIES
 
     _hand_in_answer_key(monkeypatch)
     course = tmp_path / "course"

@@ -1,4 +1,4 @@
-"""The sandbox for student code (autograder.sandbox): each property, shown by trying to break it.
+"""The sandbox for student code (autograder.grading.sandbox): each property, shown by trying to break it.
 
 No test skips when bubblewrap is missing: CI installs it, so a missing sandbox fails
 every test here with SandboxUnavailable's message, which says what to install.
@@ -18,8 +18,8 @@ from pathlib import Path
 import pytest
 
 import autograder
-from autograder import sandbox
-from autograder.sandbox import Limits
+from autograder.grading import sandbox
+from autograder.grading.sandbox import Limits
 
 REPO = Path(autograder.__file__).resolve().parents[1]
 QUICK = Limits(wall_seconds=30, memory_bytes=512 * 1024**2, processes=32)
@@ -413,7 +413,7 @@ def test_sandbox_dies_with_its_parent(tmp_path):
     grader = f"""
         import os, signal, sys, threading
         from pathlib import Path
-        from autograder import sandbox
+        from autograder.grading import sandbox
         started = []
         def launch():
             started.append(sandbox.start([sys.executable, "-c", "import time; time.sleep(1000)", {marker!r}],

@@ -12,9 +12,9 @@ from pathlib import Path
 
 import pytest
 
-from autograder import student_bundle
-from autograder.repo import P1_NOTEBOOK, ROOT, SOURCE_DIR
-from autograder.student_bundle import ARCHIVE_NAME, BUNDLE_NAME, BundleError, find_leaks
+from autograder.course import student_bundle
+from autograder.course.paths import P1_NOTEBOOK, ROOT, SOURCE_DIR
+from autograder.course.student_bundle import ARCHIVE_NAME, BUNDLE_NAME, BundleError, find_leaks
 from flappy.demos import cache_path, prepare_demos
 from flappy.recipes import LESSON_DEMOS
 
@@ -165,12 +165,12 @@ PLANTS = {
     "model answer in a notebook": (lambda: _solution_line("written_bc_failure"), _plant_in_notebook,
                                    "a model answer line"),
     "hidden-test line in the wheel": (lambda: 'check("test_bc_policy")', _plant_in_wheel, "a hidden-test line"),
-    "hidden check in the wheel": (lambda: _line_of("autograder/checks/fm_sample.py", "def check_euler"),
-                                  _plant_in_wheel, "autograder/checks/fm_sample.py"),
-    "pass mark in the wheel": (lambda: _line_of("autograder/thresholds.py", "FM_HARD_MIN_MEAN ="), _plant_in_wheel,
-                               "autograder/thresholds.py"),
-    "bug catalogue in a notebook": (lambda: _line_of("autograder/bugs.py", "def expected"), _plant_in_notebook,
-                                    "autograder/bugs.py"),
+    "hidden check in the wheel": (lambda: _line_of("autograder/grading/checks/fm_sample.py", "def check_euler"),
+                                  _plant_in_wheel, "autograder/grading/checks/fm_sample.py"),
+    "pass mark in the wheel": (lambda: _line_of("autograder/course/thresholds.py", "FM_HARD_MIN_MEAN ="), _plant_in_wheel,
+                               "autograder/course/thresholds.py"),
+    "bug catalogue in a notebook": (lambda: _line_of("autograder/course/bugs.py", "def expected"), _plant_in_notebook,
+                                    "autograder/course/bugs.py"),
 }
 
 

@@ -5,7 +5,7 @@ import json
 import pytest
 import torch
 
-from autograder.repo import NOTEBOOKS, SOURCE_DIR
+from autograder.course.paths import NOTEBOOKS, SOURCE_DIR
 from flappy import cli, threads
 
 

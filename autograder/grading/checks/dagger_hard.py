@@ -1,0 +1,69 @@
+"""P3 end to end: DAgger with the student's dagger_iteration (their labels, their aggregation) flies hard.
+
+The loop is the grader's: it trains a fresh learner of its own (checks/dagger_reference.py) on the
+data so far, hands it to the student's dagger_iteration in the worker, whose rollouts
+call it for their chunks, and takes back the aggregated data. The last learner flies the
+evaluation courses here.
+"""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from autograder.course.thresholds import DAGGER_HARD_MIN_MEAN, EVAL_SEED, TRAIN_SEED
+
+
+def _data_back(value, before: int):
+    if not isinstance(value, (tuple, list)) or len(value) != 2:
+        raise AssertionError(f"dagger_iteration returned {type(value).__name__}, not two arrays: return "
+                             "(states, actions), all the data so far")
+    states, actions = (np.asarray(v, dtype=np.float32) for v in value)
+    n = len(states)
+    if states.shape != (n, 4) or actions.shape != (n, 20) or n < before:
+        raise AssertionError(f"dagger_iteration returned states {states.shape} and actions {actions.shape} from "
+                             f"{before} pairs; it must return (N, 4) and (N, 20) with N >= {before}")
+    if not (np.isfinite(states).all() and np.isfinite(actions).all()):
+        raise AssertionError("dagger_iteration returned NaN or infinite values")
+    return states, np.clip(actions, 0.0, 1.0)
+
+
+def dagger_with(defs, config, seed: int):
+    """The grader's DAgger loop around the student's iteration: ``(EvalResult, TrainResult of the last learner)``."""
+    import torch
+
+    from autograder.grading.checks.dagger_reference import GradersLearner, squared_error
+    from flappy import evaluate
+    from flappy.recipes import start_of_dagger
+    from flappy.public_checks import library_object
+    from flappy.training import train
+
+    states, actions = start_of_dagger(progress=False)
+    expert = library_object(defs, "Expert", seed=0, rule="upper")
+    settings = library_object(defs, "DaggerConfig", **dataclasses.asdict(config))
+    train_config = dataclasses.replace(config.train, seed=seed)
+    for done in range(config.iterations + 1):
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            learner = GradersLearner(rollout_batch=config.episodes_per_iteration)
+        run = train(learner, squared_error, states, actions, train_config, progress=False)
+        if done == config.iterations:
+            break
+        states, actions = _data_back(defs.dagger_iteration(learner, states, actions, expert, done, settings),
+                                     len(states))
+    return evaluate(learner, config.mode, n_episodes=50, seed=EVAL_SEED, progress=False), run
+
+
+@pytest.mark.points(4)
+def check_dagger_flies_the_hard_course(defs, pytestconfig, record_property):
+    from autograder.grading.measurements import describe_episodes
+    from autograder.grading.training_cache import episodes_once
+    from flappy.recipes import DAGGER
+
+    result, losses = episodes_once(pytestconfig.getoption("--notebook"), "dagger_hard", DAGGER, TRAIN_SEED,
+                                   lambda: dagger_with(defs, DAGGER, TRAIN_SEED))
+    what = "DAgger's last learner, trained on the data of your dagger_iteration,"
+    record_property("measured", describe_episodes(result, what))
+    assert result.mean >= DAGGER_HARD_MIN_MEAN, (
+        f"{what} flew {result.summary()} on the hard course; it should reach {DAGGER_HARD_MIN_MEAN:g} "
+        f"(final training loss {sum(losses[-50:]) / 50:.5f})")

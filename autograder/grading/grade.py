@@ -1,0 +1,252 @@
+"""Grade a notebook task by task, each task in a harness process of its own.
+
+Nothing the student's kernel did (monkeypatching, deleted cells, blanked files) can
+reach these processes, and no student code runs in them: each harness (pytest with
+:mod:`autograder.grading.plugin`) starts a sandboxed worker that loads the notebook's answer
+cells from the file's text (:mod:`autograder.grading.harness`), runs the task's checks
+against it, and writes the report that this module reads.
+
+Grading refuses to start where the sandbox cannot run, unless the instructor set
+``AUTOGRADER_UNSANDBOXED=1``; then every task's messages say so. A hand-in that cannot
+be graded at all (no such file, not a notebook, a notebook of another course) is refused
+with one line, :class:`HandInError`, before any process starts. Each harness runs under
+limits of its own (:data:`HARNESS_MEMORY`, :func:`harness_cpu_seconds`): a task whose
+checks exceed them scores zero, and the other tasks are graded as usual.
+"""
+
+from __future__ import annotations
+
+import json
+import resource
+import signal
+import subprocess
+import sys
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import nbformat
+
+from autograder.grading import sandbox
+from autograder.grading.harness import course_answer_cells
+from autograder.grading.repair import Unrecognised, release_notebook, repair, which_notebook
+from autograder.course.paths import tool_env
+from autograder.course.tasks import CHECKS_DIR, TASKS, Task, tasks_of
+from autograder.course.thresholds import GRADER_THREADS
+from flappy.notebook_loader import NotebookError, answer_cells, read_notebook
+
+# Address space of a harness process: torch, pytest, the checks and the environment map about
+# 1 GB; the checks of a correct hand-in never come near this. The hard limit stays as it was, so
+# that the worker's sandbox can give the worker its own, larger one.
+HARNESS_MEMORY = 3 * 1024**3
+HARNESS_CPU_MARGIN = 120  # CPU seconds a harness may use past its worker's: start-up, the episodes, the demos
+HARNESS_CPU_STATUSES = (-signal.SIGXCPU, -signal.SIGKILL)
+
+
+class HandInError(ValueError):
+    """A hand-in that cannot be graded at all; the message (one line) names the file and what to do."""
+
+
+def harness_cpu_seconds(task: Task) -> int:
+    """CPU time of a task's harness process: what its own checks need, beside its worker's limit."""
+    return task.cpu_seconds + HARNESS_CPU_MARGIN
+
+
+def _another_notebook(shown: Path, name: str) -> HandInError:
+    expected = course_answer_cells(name)
+    return HandInError(f"{shown} has none of the answer cells of this course's {name} ({', '.join(expected)}): it is "
+                       f"another notebook; hand in the course's {name} with your answers in its answer cells")
+
+
+@dataclass
+class HandIn:
+    """A hand-in ready to grade: a repaired copy named as the course's notebook, and what was repaired."""
+
+    shown_as: Path  # the student's file
+    path: Path  # the copy the checks read, named as the course notebook it is graded as
+    repairs: list = field(default_factory=list)
+
+    @property
+    def name(self) -> str:
+        return self.path.name
+
+
+def _not_of_this_course(notebook: Path) -> ValueError:
+    known = sorted({t.notebook for t in TASKS.values()})
+    return ValueError(f"{notebook.name} is not a graded notebook of this course: expected one of {known}")
+
+
+@contextmanager
+def prepared_hand_in(notebook: Path) -> Iterator[HandIn]:
+    """The hand-in at ``notebook``, recognised and repaired (:mod:`autograder.grading.repair`) as nbgrader's first step does.
+
+    A file under another name is recognised by its content. Raises :class:`HandInError`
+    (one line) for a hand-in that cannot be graded at all, and ``ValueError`` for a file
+    that is none of the course's notebooks, before any process starts.
+    """
+    notebook = Path(notebook)
+    if not notebook.exists():
+        raise HandInError(f"no notebook at {notebook}: check the path of the hand-in")
+    named = bool(tasks_of(notebook.name))
+    try:
+        handed_in = read_notebook(notebook)
+    except NotebookError as problem:
+        if not named:
+            raise _not_of_this_course(notebook) from None
+        raise HandInError(str(problem)) from None
+    name = notebook.name if named else which_notebook(handed_in)
+    if name is None:
+        raise _not_of_this_course(notebook)
+    repairs = [] if named else [f"'{notebook.name}' was graded as {name}, which its content is"]
+    try:
+        repaired = repair(handed_in, release_notebook(name))
+    except Unrecognised:
+        raise _another_notebook(notebook, name) from None
+    except Exception as problem:  # JSON that nbformat cannot take as a notebook
+        raise HandInError(f"{notebook} is not a notebook Jupyter can open ({type(problem).__name__}): open it in "
+                          "Jupyter to check, or start again from the released notebook and copy your answers in") \
+            from None
+    if not {grade_id for grade_id, _ in answer_cells(repaired.notebook)} & set(course_answer_cells(name)):
+        raise _another_notebook(notebook, name)
+    with tempfile.TemporaryDirectory(prefix="hand-in-") as tmp:
+        path = Path(tmp) / name
+        nbformat.write(repaired.notebook, str(path))
+        yield HandIn(notebook, path, repairs + repaired.repairs)
+
+
+def _limit_the_harness(pid: int, cpu_seconds: int) -> None:
+    """Memory and CPU limits of a harness process, set from outside it (no code runs in the child first)."""
+    try:
+        _, hard = resource.prlimit(pid, resource.RLIMIT_AS)
+        soft = HARNESS_MEMORY if hard == resource.RLIM_INFINITY else min(HARNESS_MEMORY, hard)
+        resource.prlimit(pid, resource.RLIMIT_AS, (soft, hard))
+        resource.prlimit(pid, resource.RLIMIT_CPU, (cpu_seconds, cpu_seconds + 5))
+        resource.prlimit(pid, resource.RLIMIT_CORE, (0, 0))  # a harness at its limit leaves no gigabyte behind
+    except ProcessLookupError:
+        pass  # it ended already: its report, or its absence, says how
+
+
+@dataclass
+class TaskResult:
+    """Points of one task and the messages that explain what was lost.
+
+    ``checks`` is the harness's report, one entry per check (``check``, ``points``,
+    ``max_points``, ``message``, ``measured``, and ``public``: whether the student also
+    runs it in the notebook), for a caller that shows public and hidden checks apart.
+    """
+
+    grade_id: str
+    points: float
+    max_points: float
+    messages: list = field(default_factory=list)
+    checks: list = field(default_factory=list)
+
+    def as_dict(self) -> dict:
+        return {"points": self.points, "max_points": self.max_points, "messages": self.messages}
+
+
+def _grader_env() -> dict:
+    threads = str(GRADER_THREADS)
+    return tool_env(PYTHONWARNINGS="ignore", OMP_NUM_THREADS=threads, MKL_NUM_THREADS=threads)
+
+
+def grade_task(task: Task, notebook: Path) -> TaskResult:
+    """Run the checks of ``task`` on ``notebook`` in a fresh process; never raises for bad student code.
+
+    Raises :class:`HandInError` for a hand-in that cannot be graded at all.
+    """
+    require_sandbox()
+    with prepared_hand_in(notebook) as hand_in:
+        return _run_checks(task, hand_in.path)
+
+
+def _run_checks(task: Task, notebook: Path) -> TaskResult:
+    from autograder.grading.training_cache import report_once
+
+    ended = []  # why the harness left no report
+
+    def check() -> list | None:
+        with tempfile.TemporaryDirectory(prefix="grade-") as tmp:
+            report = Path(tmp) / "report.json"
+            command = [
+                sys.executable, "-m", "pytest", str(task.checks), "-q", "--assert=plain", "--no-header",
+                "-p", "no:cacheprovider", "-p", "autograder.grading.plugin", "--rootdir", str(CHECKS_DIR),
+                "-c", str(CHECKS_DIR / "pytest.ini"), f"--notebook={notebook}", f"--report={report}",
+                f"--worker-cpu-seconds={task.cpu_seconds}", f"--worker-wall-seconds={task.wall_seconds}",
+            ]
+            harness = subprocess.Popen(command, cwd=tmp, env=_grader_env(), stdout=subprocess.PIPE,
+                                       stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+            _limit_the_harness(harness.pid, harness_cpu_seconds(task))
+            try:
+                stdout, stderr = harness.communicate(timeout=task.harness_seconds)
+            except subprocess.TimeoutExpired:
+                harness.kill()
+                harness.communicate()
+                ended.append(f"the checks did not finish within {task.harness_seconds} s: "
+                             "does your code wait for something that never comes?")
+                return None
+            if not report.exists():
+                ended.append(_why_the_harness_ended(task, harness.returncode, stdout + stderr))
+                return None
+            return json.loads(report.read_text())
+
+    checks = report_once(notebook, task, check)
+    if checks is None:
+        return TaskResult(task.grade_id, 0.0, task.points, ended)
+    points = round(sum(c["points"] for c in checks), 6)
+    messages = list(dict.fromkeys([c["message"] for c in checks if c["message"]] +
+                                  [line for c in checks for line in c.get("measured", [])]))
+    if not checks:
+        messages.append("no check could run")
+    if sandbox.unsandboxed():
+        messages.append(sandbox.UNSANDBOXED_NOTE)
+    return TaskResult(task.grade_id, min(points, task.points), task.points, messages, checks)
+
+
+def _why_the_harness_ended(task: Task, status: int, output: str) -> str:
+    """What to tell the student when a harness ended without its report."""
+    if status in HARNESS_CPU_STATUSES:
+        return (f"checking your code took the grader more than its {harness_cpu_seconds(task)} s of CPU time for this "
+                "task, so the task scores zero: does your code call the objects it was given far more often than "
+                "the task needs?")
+    if "MemoryError" in output or "can't allocate memory" in output:
+        return (f"checking your code took the grader more than its {HARNESS_MEMORY // 1024**3} GiB of memory for "
+                "this task, so the task scores zero: does your code pass or return far larger tensors than the "
+                "check gave it?")
+    tail = output.strip().splitlines()[-3:]
+    return f"the grader could not run your code (its process ended early: exit status {status}). Last lines: " + \
+        " | ".join(tail)
+
+
+def require_sandbox() -> None:
+    """Raise :class:`sandbox.SandboxUnavailable` (one line: the fix) unless grading may start."""
+    if sandbox.unsandboxed():
+        return
+    try:
+        sandbox.check_available()
+    except sandbox.SandboxUnavailable as problem:
+        raise sandbox.SandboxUnavailable(
+            f"grading needs the sandbox: {problem} (or set {sandbox.UNSANDBOXED}=1 to grade without it, "
+            "which every grade will then say)") from None
+
+
+def grade_notebook(notebook: Path, only: list[str] | None = None) -> dict[str, TaskResult]:
+    """Every task of the notebook, or just the ``only`` ones; see :func:`grade_hand_in`."""
+    return grade_hand_in(notebook, only)[1]
+
+
+def grade_hand_in(notebook: Path, only: list[str] | None = None) -> tuple[HandIn, dict[str, TaskResult]]:
+    """``(hand-in, {grade_id: TaskResult})``: every task of the notebook, or just the ``only`` ones.
+
+    The notebook is recognised and repaired first (:func:`prepared_hand_in`), which raises
+    :class:`HandInError` (a ``ValueError``) before any task starts when the hand-in cannot
+    be graded at all, ``ValueError`` for a file that is none of the course's notebooks.
+    """
+    with prepared_hand_in(notebook) as hand_in:
+        tasks = [t for t in tasks_of(hand_in.name) if not only or t.grade_id in only]
+        if not tasks:
+            raise _not_of_this_course(Path(notebook))
+        require_sandbox()
+        return hand_in, {task.grade_id: _run_checks(task, hand_in.path.resolve()) for task in tasks}
