@@ -257,7 +257,10 @@ def _new_submission(root: Path) -> Path:
 
 @pytest.mark.slow
 def test_run_autograder_grades_the_answer_key_the_release_and_an_attacking_catalogue_bug(the_zip, tmp_path):
+    import hashlib
+
     from autograder.course.bugs import ALL
+    from autograder.course.thresholds import EVAL_SEED, TRAIN_SEED
 
     root = _gradescope_root(tmp_path)
     with zipfile.ZipFile(the_zip) as zf:
@@ -276,6 +279,12 @@ def test_run_autograder_grades_the_answer_key_the_release_and_an_attacking_catal
     assert {g: t["score"] for g, t in scored(data).items()} == {g: float(t.points) for g, t in TASKS.items()}
     assert all(t["status"] == "passed" for t in scored(data).values())
     assert "recognised by its content" in data["output"] and "sandbox" in data["output"]
+    made = data["extra_data"]  # what the grades were made from and with, for the course staff
+    assert made["sandboxed"] is True and made["kit_commit"].startswith("files:")  # the zip has no git
+    assert (made["train_seed"], made["eval_seed"]) == (TRAIN_SEED, EVAL_SEED)
+    assert made["hand_ins"] == {name: {"file": f"work {index}/final/Copy of problem {index + 1}.ipynb",
+                                       "sha256": hashlib.sha256((SOLUTIONS_DIR / name).read_bytes()).hexdigest()}
+                                for index, name in enumerate(NOTEBOOKS)}
     print(f"the answer key: {data['execution_time']} s; tasks: "
           + ", ".join(f"{g} {t['execution_time']:.0f} s" for g, t in scored(data).items()))
 

@@ -61,10 +61,15 @@ def sha256_of(path: Path) -> str:
         return ""
 
 
+def grader_record() -> dict:
+    """What grades made now are made with, besides the hand-in: the kit's version, the sandbox, the seeds."""
+    return {"kit_commit": kit_version(), "sandboxed": not sandbox.unsandboxed(), "train_seed": TRAIN_SEED,
+            "eval_seed": EVAL_SEED}
+
+
 def record(handin: Path) -> dict:
     """The provenance of a grade of the hand-in file ``handin``, as of now."""
-    return {"handin_sha256": sha256_of(handin), "kit_commit": kit_version(), "sandboxed": not sandbox.unsandboxed(),
-            "train_seed": TRAIN_SEED, "eval_seed": EVAL_SEED}
+    return {"handin_sha256": sha256_of(handin), **grader_record()}
 
 
 def of_notebook(notebook: dict) -> dict:

@@ -177,6 +177,8 @@ class Graded:
     task: Task
     result: TaskResult
     seconds: float = 0.0
+    hand_in: Path | None = None  # the submission's file it was graded from
+    shown: str = ""  # that file's path inside the submission
 
 
 def _zero(task: Task, why: str) -> TaskResult:
@@ -275,7 +277,7 @@ def grade_submission(submission: Path, only: list[str] | None = None, log=print,
                 if repairs and not repairs_said:
                     lines += [f"  repaired: {r}" for r in repairs if "was graded as" not in r]
                     repairs_said = True
-                graded.append(Graded(task, result, time.monotonic() - started))
+                graded.append(Graded(task, result, time.monotonic() - started, path, str(shown)))
                 log(f"{task.grade_id}: {result.points:g} / {result.max_points:g} ({graded[-1].seconds:.0f} s)")
     lines += found.notes
     return graded, lines
@@ -332,9 +334,19 @@ def results(graded: list[Graded], lines: list[str], settings: dict, seconds: flo
         "output": "\n".join(output),
         "visibility": settings["visibility"],
         "stdout_visibility": settings["stdout_visibility"],
-        "extra_data": {"sandboxed": not sandbox.unsandboxed()},  # for the course staff: trust the score or not
+        "extra_data": provenance_data(graded),  # for the course staff: what the score was made from and with
         "tests": [test for g in graded for test in task_tests(g, settings)],
     }
+
+
+def provenance_data(graded: list[Graded]) -> dict:
+    """What the grades were made with, as an autograded notebook records it: the sandbox (trust the score or
+    not), the kit's version, the grader's seeds, and each hand-in's file and SHA-256."""
+    from autograder.grading import provenance
+
+    hand_ins = {g.task.notebook: {"file": g.shown, "sha256": provenance.sha256_of(g.hand_in)}
+                for g in graded if g.hand_in is not None}
+    return {**provenance.grader_record(), "hand_ins": hand_ins}
 
 
 def write_results(root: Path, data: dict) -> Path:
