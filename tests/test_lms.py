@@ -652,6 +652,46 @@ def _a_term_on_canvas(tmp_path, capsys, db_url: str) -> None:
     assert "no grade moved" in capsys.readouterr().out
 
 
+@pytest.mark.slow
+def test_a_term_collected_from_moodle_graded_on_one_machine_and_exported_to_its_worksheet(tmp_path, capsys):
+    """collect, grade (one student after another, into the course's SQLite gradebook), export: the worksheet's
+    grades are the gradebook's to the point, and the feedback zip holds each hand-in's real feedback page in
+    Moodle's folders, with nothing of the hidden checks."""
+    from autograder.classroom.class_round import export_grades, make_course
+    from autograder.course.tasks import tasks_of
+
+    course = tmp_path / "course"
+    make_course(course)
+    roster = _csv(tmp_path / "worksheet.csv", ["Identifier", "Full name", "Email address", "Status", "Grade",
+                                               "Maximum Grade", "Feedback comments"],
+                  [["Participant 5501", "Ada Lovelace", "ada@uni.example", "Submitted", "", "30", ""],
+                   ["Participant 5502", "Bo Bo", "bo@uni.example", "Submitted", "", "30", ""],
+                   ["Participant 5503", "Cy Cy", "cy@uni.example", "No submission", "", "30", ""]])
+    archive = _zip(tmp_path / "moodle.zip", [
+        ("Ada Lovelace_5501_assignsubmission_file_/Copy of hw1.ipynb", _bytes(SOLUTIONS_DIR, P1), ON_TIME),
+        ("Bo Bo_5502_assignsubmission_file_/p1_behaviour_cloning.ipynb", _bytes(RELEASE_DIR, P1), ON_TIME)])
+    assert lms.main(["collect", "--lms", "moodle", str(archive), "--roster", str(roster), "--folder", str(course)]) == 0
+    assert "recognised by its content" in capsys.readouterr().out
+    assert lms.main(["grade", "--folder", str(course)]) == 0
+    assert "2 of 2 students graded" in capsys.readouterr().out
+    out = tmp_path / "worksheet_graded.csv"
+    assert lms.main(["export", "--lms", "moodle", "--out", str(out), "--folder", str(course)]) == 0
+    capsys.readouterr()
+    grades = export_grades(course, only=["ada", "bo"])
+    rows = {r["Identifier"]: r for r in _read(out)}
+    p1_points = sum(t.points for t in tasks_of(P1))
+    assert sum(v for v in grades["ada"].values() if v) == p1_points  # the answer key's P1: full marks
+    for identifier, student in (("Participant 5501", "ada"), ("Participant 5502", "bo")):
+        assert float(rows[identifier]["Grade"]) == sum(v for v in grades[student].values() if v), student
+    assert rows["Participant 5503"]["Grade"] == ""  # no hand-in, no grade
+    stem = Path(P1).stem
+    with zipfile.ZipFile(tmp_path / "worksheet_graded-feedback.zip") as zf:
+        assert sorted(zf.namelist()) == [f"{who}_assignsubmission_file_/{stem}.html"
+                                         for who in ("Ada Lovelace_5501", "Bo Bo_5502")]
+        page = zf.read(f"Bo Bo_5502_assignsubmission_file_/{stem}.html").decode()
+    assert "not filled in" in page  # the grader's own words about the release's blanks
+
+
 def test_nbgrader_zip_collect_with_the_lms_collector_files_what_lms_collect_files(tmp_path, monkeypatch, caplog):
     import logging
     import shutil
