@@ -15,7 +15,7 @@ import os
 import shutil
 import stat
 import subprocess
-import time
+import threading
 import zipfile
 from pathlib import Path
 
@@ -320,18 +320,24 @@ def test_the_zip_is_a_zip_of_files_at_its_root(the_zip):
 
 
 def test_a_task_past_the_time_limit_is_stopped_and_it_and_the_later_tasks_score_zero(tmp_path, monkeypatch):
-    ended = []
+    ended, ending = [], threading.Event()
 
     def slow_grading(path, only):
-        time.sleep(3)
+        ending.wait(120)  # a task that runs until the run gives up on it and ends its processes
         raise AssertionError("this task should have been given up on")
 
+    def end_the_graders():
+        ended.append(True)
+        ending.set()
+
     monkeypatch.setattr(gradescope, "grade_hand_in", slow_grading)
-    monkeypatch.setattr(gradescope, "_end_the_graders", lambda: ended.append(True))
+    monkeypatch.setattr(gradescope, "_end_the_graders", end_the_graders)
     submission = tmp_path / "submission"
     submission.mkdir()
     shutil.copy(RELEASE_DIR / NOTEBOOKS[0], submission / NOTEBOOKS[0])
-    graded, lines = gradescope.grade_submission(submission, log=lambda line: None, time_limit=0.5)
+    found = gradescope.find_hand_ins(submission)  # found before the clock starts, however busy the machine
+    monkeypatch.setattr(gradescope, "find_hand_ins", lambda folder: found)
+    graded, lines = gradescope.grade_submission(submission, log=lambda line: None, time_limit=3)
     assert ended == [True]
     by_task = {g.task.grade_id: g.result for g in graded}
     assert list(by_task) == list(TASKS) and all(r.points == 0 for r in by_task.values())

@@ -273,10 +273,16 @@ def _texts(name: str, data: bytes):
 
 def find_leaks(files: dict[str, bytes], root: Path = ROOT) -> list[str]:
     """One line per leak found in ``files`` (``{name: bytes}``; archives are opened), or ``[]``."""
-    secrets = secret_lines(root)
+    return scan(files, secret_lines(root), r"(^|/)(autograder|source|solutions)/", ("bugs.py", "thresholds.py"))
+
+
+def scan(files: dict[str, bytes], secrets: dict[str, str], instructor_path: str, instructor_names: tuple) -> list[str]:
+    """One line per leak in ``files``: a file of the instructor's side (its path matches the pattern
+    ``instructor_path``, or its name ends with one of ``instructor_names``), or a line of ``secrets``
+    (``{squeezed line: where it comes from}``) in any file or notebook cell."""
     leaks = []
     for path, text in ((p, t) for name, data in files.items() for p, t in _texts(name, data)):
-        if re.search(r"(^|/)(autograder|source|solutions)/", path) or path.endswith(("bugs.py", "thresholds.py")):
+        if re.search(instructor_path, path) or path.endswith(instructor_names):
             leaks.append(f"{path}: a file of the instructor's side")
             continue
         if path.endswith(".ipynb"):  # a notebook's JSON escapes its lines: read its cells' sources

@@ -29,7 +29,6 @@ from __future__ import annotations
 import ast
 import io
 import json
-import re
 import sys
 import zipfile
 from pathlib import Path
@@ -38,8 +37,7 @@ from autograder.course.paths import ASSIGNMENT, NOTEBOOKS, RELEASE_DIR, ROOT
 from autograder.course.student_bundle import (
     CPU_TORCH_INDEX,
     BundleError,
-    _squeeze,
-    _texts,
+    scan,
     secret_lines,
     student_requirements,
     with_cpu_torch,
@@ -153,23 +151,8 @@ def answer_lines(root: Path = ROOT) -> dict[str, str]:
 
 def find_leaks(files: dict[str, bytes], root: Path = ROOT) -> list[str]:
     """One line per answer found in ``files`` (``{name: bytes}``; archives are opened), or ``[]``."""
-    secrets = answer_lines(root)
     catalogue = tuple(Path(p).name for p in CATALOGUE)
-    leaks = []
-    for path, text in ((p, t) for name, data in files.items() for p, t in _texts(name, data)):
-        if re.search(r"(^|/)(source|solutions)/", path) or path.endswith(catalogue):
-            leaks.append(f"{path}: a file of the instructor's side")
-            continue
-        if path.endswith(".ipynb"):  # a notebook's JSON escapes its lines: read its cells' sources
-            try:
-                text = "\n".join("".join(c.get("source", "")) for c in json.loads(text).get("cells", []))
-            except (json.JSONDecodeError, AttributeError):
-                pass
-        for number, line in enumerate(text.splitlines(), 1):
-            where = secrets.get(_squeeze(line))
-            if where:
-                leaks.append(f"{path}:{number}: {where}: {line.strip()[:80]}")
-    return leaks
+    return scan(files, answer_lines(root), r"(^|/)(source|solutions)/", catalogue)
 
 
 # -- building -------------------------------------------------------------------------
