@@ -26,6 +26,7 @@ def shared_tmp(tmp_path_factory):
 FIRST_QUEUE = [
     "test_catalogue_end_to_end[off_by_one_loop]",
     "test_a_class_round_trip_in_parallel_into_postgres",
+    "test_p1_with_the_answers_runs_all_with_every_check_passing_and_validate_passes_the_code",
     "test_every_broken_hand_in_gets_its_points_through_nbgrader_and_its_feedback_says_what_was_repaired",
     "test_rerun_all_runs_every_cell_and_grades_the_same",
     "test_a_hanging_cell_and_a_dead_kernel_cost_only_their_own_cells",
@@ -71,6 +72,18 @@ def pytest_collection_modifyitems(config, items):
 @pytest.fixture(scope="session")
 def run_tmp_path(tmp_path_factory):
     return shared_tmp(tmp_path_factory)
+
+
+@pytest.fixture(scope="session")
+def student_env(run_tmp_path):
+    """The student bundle installed in a fresh virtual environment: built once a run, whichever worker asks first.
+
+    The bundle's install test and the browser tests share it (tests/student_env.py); the
+    other worker waits on a file lock while one builds it.
+    """
+    from student_env import student_environment
+
+    return student_environment(run_tmp_path / "student-env")
 
 
 # Tests that watch what a hand-in's code does while the checks run (an attack, a limit, a sandbox, the

@@ -8,7 +8,7 @@ import torch
 from autograder.course.bugs import CORRECT_VARIANTS
 from autograder.course.paths import P1_NOTEBOOK, P2_NOTEBOOK, P3_NOTEBOOK, SOURCE_DIR
 from flappy.notebook_loader import PRELUDE, answer_cells, load_notebook
-from flappy.public_checks import ChecksFailed, public_checks, run_checks
+from flappy.public_checks import SHOWN_WIDTH, ChecksFailed, public_checks, run_checks, wrapped
 
 CODE_TASKS = {P1_NOTEBOOK: ("test_bc_policy", "test_bc_loss"),
               P2_NOTEBOOK: ("test_fm_interpolate", "test_fm_sample", "test_fm_loss"),
@@ -121,3 +121,18 @@ def test_a_loss_check_does_not_blame_the_loss_for_a_broken_interpolate(capsys):
     run_checks("test_fm_loss", namespace)
     with pytest.raises(ChecksFailed, match=r"t has shape \(B,\), one time per row: give it a trailing axis"):
         run_checks("test_fm_interpolate", namespace)
+
+
+def test_a_failed_graded_cell_says_why_in_lines_that_validate_shows_whole():
+    # Validate's dialog shows a failed cell's error in a box that neither wraps nor widens: a longer line is
+    # cut off at its edge (tests/test_browser.py sees it there). The notebook shows the same short lines.
+    message = ("BCPolicy.__init__ (the answer cell of BCPolicy) is not filled in yet (it raises NotImplementedError) "
+               "[3 of 3 public checks of test_bc_policy failed]")
+    shown = ChecksFailed(message)._render_traceback_()
+    assert len(shown) == 1, "one entry, no traceback"
+    assert max(len(line) for line in shown[0].splitlines()) <= SHOWN_WIDTH < 100
+    assert " ".join(shown[0].split()) == f"ChecksFailed: {message}", "every word, in order"
+    # A message's own lines and their indents stay; a word longer than a line (a path) stays whole.
+    path = "/" + "x" * 90 + ".py"
+    assert wrapped(f"your code raised ValueError\n    in {path}, line 3").splitlines() == [
+        "your code raised ValueError", "    in", f"      {path},", "      line 3"]

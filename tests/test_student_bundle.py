@@ -17,6 +17,7 @@ from autograder.course.paths import P1_NOTEBOOK, ROOT, SOURCE_DIR
 from autograder.course.student_bundle import ARCHIVE_NAME, BUNDLE_NAME, BundleError, find_leaks
 from flappy.demos import cache_path, prepare_demos
 from flappy.recipes import LESSON_DEMOS
+from student_env import fill_reference_answers, student_shell
 
 
 @pytest.fixture(scope="module")
@@ -206,21 +207,6 @@ def test_a_leaking_bundle_is_refused_and_nothing_is_written(monkeypatch, tmp_pat
     assert list((tmp_path / "dist").iterdir()) == []
 
 
-def _filled_with_reference_answers(release: Path) -> None:
-    """Put the reference answers of ``source/`` into the answer cells of a release notebook, in place."""
-    source = json.loads((SOURCE_DIR / release.name).read_text())
-    answers = {c["metadata"]["nbgrader"]["grade_id"]: c["source"] for c in source["cells"]
-               if c["metadata"].get("nbgrader", {}).get("solution")}
-    notebook = json.loads(release.read_text())
-    for cell in notebook["cells"]:
-        grade_id = cell["metadata"].get("nbgrader", {}).get("grade_id")
-        if grade_id in answers:
-            text = "".join(answers[grade_id])
-            cell["source"] = "".join(line for line in text.splitlines(keepends=True)
-                                     if line.strip() not in ("### BEGIN SOLUTION", "### END SOLUTION"))
-    release.write_text(json.dumps(notebook, indent=1))
-
-
 EXECUTE_P1 = """
 import sys, nbformat
 from nbclient import NotebookClient
@@ -232,27 +218,12 @@ nbformat.write(notebook, path)
 
 
 @pytest.mark.slow
-def test_the_bundle_installs_in_a_fresh_environment_and_p1_runs_there(bundle, tmp_path):
-    _, archive = bundle
-    with zipfile.ZipFile(archive) as zf:
-        zf.extractall(tmp_path)
-    home = tmp_path / BUNDLE_NAME
-    # Nothing of the kit: no PYTHONPATH, no working folder inside it, a home of its own.
-    env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path / "home"), "MPLBACKEND": "Agg",
-           "FLAPPY_CACHE_DIR": str(tmp_path / "cache"), "OMP_NUM_THREADS": "1",
-           "PIP_DISABLE_PIP_VERSION_CHECK": "1",
-           # The machine's own package sources (a wheel folder, a mirror), where it names them: torch's
-           # CPU build comes from PyTorch's index or from there.
-           # Where PyTorch's index cannot be reached (as in CI), one try per package, not five.
-           "PIP_RETRIES": os.environ.get("PIP_RETRIES", "0"),
-           **{name: os.environ[name] for name in ("PIP_FIND_LINKS", "PIP_INDEX_URL", "PIP_EXTRA_INDEX_URL",
-                                                  "PIP_CERT") if name in os.environ}}
-    base_python = getattr(sys, "_base_executable", sys.executable)
-    subprocess.run([base_python, "-m", "venv", ".venv"], cwd=home, env=env, check=True)
-    python = home / ".venv" / "bin" / "python"
-    done = subprocess.run([str(python), "-m", "pip", "install", "-q", "-r", "requirements.txt"], cwd=home, env=env,
-                          capture_output=True, text=True)
-    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-3000:]
+def test_the_bundle_installs_in_a_fresh_environment_and_p1_runs_there(student_env, tmp_path):
+    # The bundle, unzipped and installed as its README says (pip's exit status and output checked there):
+    # the environment the run's browser tests use too (tests/student_env.py). Nothing of the kit: no
+    # PYTHONPATH, no working folder inside it, a home of its own.
+    home, python = student_env.home, student_env.python
+    env = student_shell(tmp_path)
 
     def run(*args, cwd=home):
         return subprocess.run([str(python), *args], cwd=cwd, env=env, capture_output=True, text=True)
@@ -283,12 +254,14 @@ def test_the_bundle_installs_in_a_fresh_environment_and_p1_runs_there(bundle, tm
         assert f"@jupyter/nbgrader:{plugin}" in disabled, lab.stdout + lab.stderr
     assert "@jupyterlab/apputils-extension:announcements" in disabled, "JupyterLab asks nothing about news"
 
-    untouched = run("-m", "nbgrader", "validate", f"hw1/{P1_NOTEBOOK}")
+    # The notebooks of a copy of the bundle's folder: what this test runs and fills in is its own.
+    hw1 = student_env.notebooks(tmp_path)
+    untouched = run("-m", "nbgrader", "validate", f"{hw1.name}/{P1_NOTEBOOK}", cwd=hw1.parent)
     assert "VALIDATION FAILED" in untouched.stdout and 'run_checks("test_bc_policy"' in untouched.stdout, (
         untouched.stdout[-3000:])
 
-    notebook = home / "hw1" / P1_NOTEBOOK
-    _filled_with_reference_answers(notebook)
+    notebook = hw1 / P1_NOTEBOOK
+    fill_reference_answers(notebook)
     done = run("-c", EXECUTE_P1, notebook.name, cwd=notebook.parent)
     assert done.returncode == 0, done.stderr[-3000:]
     executed = json.loads(notebook.read_text())

@@ -48,11 +48,32 @@ def library_object(defs, name: str, **fields):
     return build_here(name, **fields)
 
 
+# Validate's dialog shows a failed cell's error in a box that neither wraps nor widens, so a long line
+# of it is cut off at the box's edge (about 100 characters on a laptop) and read by scrolling sideways.
+SHOWN_WIDTH = 78
+
+
+def wrapped(text: str, width: int = SHOWN_WIDTH) -> str:
+    """``text`` broken between words into lines of at most ``width`` characters; its own lines and indents kept.
+
+    A continuation line is indented two spaces past the line it continues; a word longer
+    than ``width`` (a path, say) stays whole on a line of its own.
+    """
+    import textwrap
+
+    lines = []
+    for line in text.splitlines() or [""]:
+        indent = line[:len(line) - len(line.lstrip())]
+        lines.extend(textwrap.wrap(line, width, subsequent_indent=indent + "  ", break_long_words=False,
+                                   break_on_hyphens=False) or [line])
+    return "\n".join(lines)
+
+
 class ChecksFailed(AssertionError):
-    """Raised by :func:`run_checks`; IPython shows only its message, not a traceback."""
+    """Raised by :func:`run_checks`; IPython shows only its message, not a traceback, in short lines."""
 
     def _render_traceback_(self):
-        return [f"ChecksFailed: {self}"]
+        return [wrapped(f"ChecksFailed: {self}")]
 
 
 class _Definitions:
