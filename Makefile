@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed
 # nbgrader calls alembic through PATH, so the venv's bin goes first.
 RUN := PATH="$(CURDIR)/$(BIN):$$PATH" MPLBACKEND=Agg
 
-.PHONY: demo system-deps sandbox-deps gradebook-deps test test-fast test-slow test-catalogue bench bench-train bench-marks bench-dagger bench-grade bench-class bench-bundle bench-threads release solutions check-release student gradescope venv clean
+.PHONY: demo system-deps sandbox-deps gradebook-deps browser-deps test test-fast test-slow test-catalogue bench bench-train bench-marks bench-dagger bench-grade bench-class bench-bundle bench-threads release solutions check-release student gradescope venv clean
 
 venv: $(STAMP)
 
@@ -59,7 +59,7 @@ PYTEST := OMP_NUM_THREADS=1 $(BIN)/python -m pytest -n 2
 # System tools beside Python: bubblewrap (the grader's sandbox) and PostgreSQL (the gradebook
 # of parallel grading; its tests start a private server). Installed with apt-get where the
 # command runs as root on Debian (as CI does); otherwise one line names the package.
-system-deps: sandbox-deps gradebook-deps
+system-deps: sandbox-deps gradebook-deps browser-deps
 
 sandbox-deps:
 	@command -v bwrap >/dev/null 2>&1 || { \
@@ -72,6 +72,13 @@ gradebook-deps:
 	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
 	    apt-get update -qq && apt-get install -y -qq postgresql >/dev/null; \
 	  else echo "parallel grading's gradebook needs PostgreSQL: install the package 'postgresql' (e.g. sudo apt-get install postgresql)"; exit 1; fi; }
+
+# The browser tests' Chromium (tests/test_browser.py; playwright drives it and downloads no browser of its own).
+browser-deps:
+	@command -v chromium >/dev/null 2>&1 || { \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	    apt-get update -qq && apt-get install -y -qq chromium >/dev/null; \
+	  else echo "the browser tests need Chromium: install the package 'chromium' (e.g. sudo apt-get install chromium)"; exit 1; fi; }
 
 # The layering contracts of pyproject.toml first (the student library imports nothing of the grader).
 test-fast: $(STAMP) system-deps
