@@ -157,7 +157,7 @@ def run_class(folder: Path, students: dict[str, dict[str, str]], engine=None, db
     The grades are exported to the course folder's ``grades.csv``, and each student's
     grading log to ``logs/STUDENT.log``.
     """
-    from autograder.classroom.engines import OneMachine
+    from autograder.classroom.engines import OneMachine, write_logs
 
     engine = engine or OneMachine()
     folder = folder.resolve()
@@ -172,9 +172,7 @@ def run_class(folder: Path, students: dict[str, dict[str, str]], engine=None, db
                           rerun=rerun, progress=progress)
     for student, result in graded.items():
         attention[student] += result.notes
-        log = folder / "logs" / f"{student}.log"
-        log.parent.mkdir(exist_ok=True)
-        log.write_text(result.log)
+    write_logs(folder, graded)
     database = ["--db", db_url] if db_url else []
     exported = nbgrader(folder, "export", *database, "--to", str(folder / "grades.csv"))
     with _gradebook(db_url):
@@ -273,22 +271,15 @@ def main(argv=None) -> int:
 
 
 def _run_parallel(args, chosen: dict) -> list[StudentReport]:
-    from distributed import Client
-
-    from autograder.classroom.engines import DaskWorkers, start_local_cluster
+    from autograder.classroom.engines import dask_workers
     from autograder.classroom.gradebook_db import PostgresServer
 
     server = PostgresServer().start() if args.postgres else None
     try:
-        db_url = server.url if server else args.db_url
-        cluster = start_local_cluster(args.workers) if args.workers else None
-        with Client(cluster or args.scheduler) as client:
-            # A private server goes at the end: its grades stay, in the course folder's grades.csv.
-            reports = run_class(args.folder, chosen, DaskWorkers(client), db_url, cell_timeout=args.cell_timeout,
-                                rerun=args.rerun)
-        if cluster is not None:
-            cluster.close()
-        return reports
+        # A private server goes at the end: its grades stay, in the course folder's grades.csv.
+        with dask_workers(args.workers, args.scheduler) as engine:
+            return run_class(args.folder, chosen, engine, server.url if server else args.db_url,
+                             cell_timeout=args.cell_timeout, rerun=args.rerun)
     finally:
         if server is not None:
             server.remove()

@@ -10,8 +10,8 @@ at one that fails. :func:`autograder.classroom.class_round.run_class` runs eithe
   SQLite ``gradebook.db`` by default).
 * :class:`DaskWorkers`: one Dask task per student, :func:`grade_student`. The task carries
   the student's hand-in (the files' bytes) to whichever worker runs it and grades it
-  there in a private course folder of its own (the kit's ``nbgrader_config.py`` and
-  ``source/``, nothing shared on disk), into the gradebook at ``db_url``, and brings back
+  there in a private course folder of its own (the kit's ``source/`` and the course
+  folder's ``nbgrader_config.py``, nothing shared on disk), into the gradebook at ``db_url``, and brings back
   the autograded notebooks, the feedback and the log; the engine writes each student's
   files into the course folder (all of a student's or none). So a worker needs the kit
   (the same commit, its ``.venv``, bubblewrap) and a connection to the database, not the
@@ -26,15 +26,11 @@ import os
 import sys
 import tempfile
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from autograder.classroom.nbgrader_runner import (
-    AUTOGRADE_SECONDS,
-    UNGRADED,
-    autograde_student,
-    feedback_student,
-)
+from autograder.classroom.nbgrader_runner import AUTOGRADE_SECONDS, UNGRADED, grade_student_here
 from autograder.course.paths import ASSIGNMENT, ROOT
 
 ALLOWED_FAILURES = 1  # a task whose worker died is run again once, then reported
@@ -65,11 +61,8 @@ class OneMachine:
         with progress_bar(len(students), "students graded", enabled=progress, unit="student") as bar:
             for student in students:
                 start = time.perf_counter()
-                graded, notes, log = autograde_student(folder, student, db_url, cell_timeout=cell_timeout,
-                                                       rerun=rerun)
-                if graded and feedback:
-                    more, feedback_log = feedback_student(folder, student, db_url)
-                    notes, log = notes + more, log + feedback_log
+                graded, notes, log = grade_student_here(folder, student, db_url, feedback, cell_timeout=cell_timeout,
+                                                        rerun=rerun)
                 results[student] = Graded(student, graded, notes, log=log[-20000:],
                                           seconds=time.perf_counter() - start, worker=_here())
                 bar.update(1)
@@ -143,12 +136,9 @@ def grade_student(student: str, handin: dict[str, bytes], db_url: str, cell_time
             if Path(name).name != name:
                 raise ValueError(f"a hand-in file name must be a plain name, got {name!r}")
             (submitted / name).write_bytes(data)
-        graded, notes, log = autograde_student(course, student, db_url, timeout=timeout, cell_timeout=cell_timeout,
-                                               rerun=rerun, die_with_caller=True)
+        graded, notes, log = grade_student_here(course, student, db_url, feedback, timeout=timeout,
+                                                cell_timeout=cell_timeout, rerun=rerun, die_with_caller=True)
         files = {}
-        if graded and feedback:
-            more, feedback_log = feedback_student(course, student, db_url, die_with_caller=True)
-            notes, log = notes + more, log + feedback_log
         if graded:
             for kind in ("autograded", "feedback"):
                 folder = course / kind / student
@@ -176,6 +166,27 @@ def _write_files(folder: Path, files: dict[str, bytes]) -> None:
         target.parent.mkdir(parents=True, exist_ok=True)
         with atomic_open(target, "wb") as handle:
             handle.write(data)
+
+
+def write_logs(folder: Path, graded: dict[str, Graded]) -> None:
+    """Each student's grading log into the course folder's ``logs/STUDENT.log``."""
+    (folder / "logs").mkdir(exist_ok=True)
+    for student, result in graded.items():
+        (folder / "logs" / f"{student}.log").write_text(result.log)
+
+
+@contextmanager
+def dask_workers(workers: int | None = None, scheduler: str | None = None):
+    """The Dask engine of a command: a local cluster of ``workers`` processes, or the cluster at ``scheduler``."""
+    from distributed import Client
+
+    cluster = start_local_cluster(workers) if workers else None
+    try:
+        with Client(cluster or scheduler) as client:
+            yield DaskWorkers(client)
+    finally:
+        if cluster is not None:
+            cluster.close()
 
 
 def start_local_cluster(workers: int):

@@ -80,6 +80,18 @@ def feedback_student(folder: Path, student: str, db_url: str | None = None,
     return notes, done.stdout + done.stderr
 
 
+def grade_student_here(folder: Path, student: str, db_url: str | None = None, feedback: bool = True,
+                       timeout: int = AUTOGRADE_SECONDS, cell_timeout: int | None = None, rerun: str | None = None,
+                       die_with_caller: bool = False) -> tuple[bool, list[str], str]:
+    """One student's autograde and, where it graded, feedback in the course ``folder``: ``(graded, notes, log)``."""
+    graded, notes, log = autograde_student(folder, student, db_url, timeout=timeout, cell_timeout=cell_timeout,
+                                           rerun=rerun, die_with_caller=die_with_caller)
+    if graded and feedback:
+        more, feedback_log = feedback_student(folder, student, db_url, die_with_caller=die_with_caller)
+        notes, log = notes + more, log + feedback_log
+    return graded, notes, log
+
+
 def autograde(folder: Path, students: list[str], timeout: int = AUTOGRADE_SECONDS,
               cell_timeout: int | None = None, rerun: str | None = None) -> dict[str, list[str]]:
     """``nbgrader autograde`` student by student in the course ``folder``; what went wrong for each.

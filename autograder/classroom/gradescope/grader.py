@@ -344,8 +344,8 @@ def provenance_data(graded: list[Graded]) -> dict:
     not), the kit's version, the grader's seeds, and each hand-in's file and SHA-256."""
     from autograder.grading import provenance
 
-    hand_ins = {g.task.notebook: {"file": g.shown, "sha256": provenance.sha256_of(g.hand_in)}
-                for g in graded if g.hand_in is not None}
+    files = {g.task.notebook: (g.shown, g.hand_in) for g in graded if g.hand_in is not None}
+    hand_ins = {name: {"file": shown, "sha256": provenance.sha256_of(path)} for name, (shown, path) in files.items()}
     return {**provenance.grader_record(), "hand_ins": hand_ins}
 
 

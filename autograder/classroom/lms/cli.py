@@ -41,7 +41,7 @@ def _collect(args) -> int:
 
 
 def _grade(args) -> int:
-    from autograder.classroom.engines import DaskWorkers, OneMachine, start_local_cluster
+    from autograder.classroom.engines import OneMachine, dask_workers, write_logs
     from autograder.classroom.nbgrader_runner import UNGRADED
     from autograder.course.paths import ASSIGNMENT
 
@@ -59,16 +59,10 @@ def _grade(args) -> int:
     if not parallel:
         graded = OneMachine().grade(folder, students, args.db_url, rerun=args.rerun)
     else:
-        from distributed import Client
-
-        cluster = start_local_cluster(args.workers) if args.workers else None
-        with Client(cluster or args.scheduler) as client:
-            graded = DaskWorkers(client).grade(folder, students, args.db_url, rerun=args.rerun)
-        if cluster is not None:
-            cluster.close()
-    (folder / "logs").mkdir(exist_ok=True)
+        with dask_workers(args.workers, args.scheduler) as engine:
+            graded = engine.grade(folder, students, args.db_url, rerun=args.rerun)
+    write_logs(folder, graded)
     for student in students:
-        (folder / "logs" / f"{student}.log").write_text(graded[student].log)
         for note in graded[student].notes:
             print(f"needs attention: {student}: {note}")
     ungraded = [s for s in students if not graded[s].graded]
