@@ -16,6 +16,10 @@ $(STAMP): environment.txt pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade "pip>=24"
 	$(BIN)/python -m pip install --quiet -r environment.txt
+	# jupyter-events' jsonschema extra brings rfc3987-syntax, which builds a grammar each time jsonschema is
+	# imported: about 2 s of CPU in every process that reads a notebook (each nbgrader command, each grading).
+	# Without it jsonschema leaves only the "iri" format unchecked, which nothing here uses.
+	$(BIN)/python -m pip uninstall --quiet --yes rfc3987-syntax
 	touch $(STAMP)
 
 demo: $(STAMP) sandbox-deps

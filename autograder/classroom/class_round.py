@@ -24,9 +24,11 @@ could not be reached.
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import shutil
 import sys
+import tempfile
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -72,15 +74,27 @@ def make_course(folder: Path, db_url: str | None = None) -> None:
     make_course_folder(folder, db_url=db_url)
 
 
-def hand_in(folder: Path, student: str, notebooks: dict[str, Path], db_url: str | None = None) -> list[str]:
-    """Put a student's notebooks where nbgrader collects them and add the student to the gradebook.
+def add_students(folder: Path, students: list[str], db_url: str | None = None) -> None:
+    """Add ``students`` to the course's gradebook (``db_url``, or its SQLite file), in one nbgrader command."""
+    if not students:
+        return
+    database = ["--db", db_url] if db_url else []
+    with tempfile.TemporaryDirectory(prefix="students-") as tmp:
+        listing = Path(tmp) / "students.csv"
+        with open(listing, "w", newline="") as handle:
+            writer = csv.writer(handle)
+            writer.writerow(["id"])
+            writer.writerows([student] for student in students)
+        checked(nbgrader(folder, "db", "student", "import", str(listing), *database), "db student import")
+
+
+def hand_in(folder: Path, student: str, notebooks: dict[str, Path]) -> list[str]:
+    """Put a student's notebooks where nbgrader collects them (:func:`add_students` adds the student).
 
     ``notebooks``: course notebook name -> the file handed in. A file whose own name is
     none of the course's (``p1_behaviour_cloning (1).ipynb``) is recognised by its
     content; what was renamed is returned, a line each.
     """
-    database = ["--db", db_url] if db_url else []
-    checked(nbgrader(folder, "db", "student", "add", student, *database), "db student add")
     target = folder / "submitted" / student / ASSIGNMENT
     target.mkdir(parents=True, exist_ok=True)
     notes = []
@@ -167,7 +181,8 @@ def run_class(folder: Path, students: dict[str, dict[str, str]], engine=None, db
     attention = {}
     for student, kinds in students.items():
         attention[student] = hand_in(folder, student, {name: demo_notebook(kind, name, scratch)
-                                                       for name, kind in kinds.items()}, db_url)
+                                                       for name, kind in kinds.items()})
+    add_students(folder, list(students), db_url)
     graded = engine.grade(folder, list(students), db_url, feedback=feedback, cell_timeout=cell_timeout,
                           rerun=rerun, progress=progress)
     for student, result in graded.items():

@@ -54,7 +54,6 @@ from autograder.course.paths import tool_env
 from autograder.course.tasks import TASKS, tasks_of
 from flappy.demos import cache_path, prepare_demos
 from flappy.notebook_loader import answer_cells
-from flappy.recipes import BEFORE_THE_STUDIES_DEMOS, LESSON_DEMOS
 
 _KEY = "autograder_hidden_checks"
 
@@ -107,6 +106,12 @@ def _graded_notebooks_after(name: str) -> list[str]:
     return sorted(notebook for notebook in {task.notebook for task in TASKS.values()} if notebook > name)
 
 
+def _demos_the_kernel_reads(rerun: str) -> tuple:
+    from flappy.recipes import BEFORE_THE_STUDIES_DEMOS, LESSON_DEMOS  # imports torch: only for a kernel's run
+
+    return BEFORE_THE_STUDIES_DEMOS if rerun == "all_but_studies" else LESSON_DEMOS
+
+
 class StartHiddenChecks(Preprocessor):
     """Start the hidden checks on a private copy of the notebook as handed in (and, early, of the others)."""
 
@@ -123,7 +128,7 @@ class StartHiddenChecks(Preprocessor):
             # Only a kernel reads them, and only one that runs the studies reads them all; without a kernel
             # the checks collect (and cache) the few they use.
             rerun = kernel_rerun(self.config)
-            needed = {"none": (), "all_but_studies": BEFORE_THE_STUDIES_DEMOS}.get(rerun, LESSON_DEMOS)
+            needed = () if rerun == "none" else _demos_the_kernel_reads(rerun)
             if not all(cache_path(*spec).exists() for spec in needed):
                 self.log.info("Collecting the notebooks' demonstrations into the grader's cache (once per machine)")
             prepare_demos(needed, progress=False)

@@ -43,6 +43,9 @@ STUDENT_FILES = Path(__file__).resolve().parent / "student_files"
 BUNDLE_NAME = f"flappy-{ASSIGNMENT}"
 ARCHIVE_NAME = f"{BUNDLE_NAME}-student.zip"
 STUDENT_TOOLS = ("jupyterlab", "nbgrader", "ipywidgets")  # beside the flappy wheel's own dependencies
+# Pinned and installed by pip, then removed from the kit's own environment by `make venv` (its import costs
+# each process that reads a notebook about 2 s of CPU): a student's environment keeps it, with its dependencies.
+REMOVED_FROM_THE_KITS_VENV = {"rfc3987-syntax": ("lark",)}
 # PyPI's torch for Linux on x86-64 is the CUDA build, whose NVIDIA libraries add several GB that a
 # course on the CPU never uses; PyTorch's own index serves the CPU build (about 190 MB) as
 # "<version>+cpu". The pin "torch==<version>" admits that build (PEP 440 ignores a local label the pin
@@ -78,6 +81,14 @@ def _normalized(name: str) -> str:
     return re.sub(r"[-_.]+", "-", name).lower()
 
 
+def _installed(name: str) -> bool:
+    try:
+        metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return False
+    return True
+
+
 def student_requirements(tools: tuple[str, ...] = STUDENT_TOOLS) -> list[str]:
     """``name==version`` of every package the flappy wheel and ``tools`` need, from the installed pins."""
     from packaging.requirements import Requirement
@@ -101,6 +112,10 @@ def student_requirements(tools: tuple[str, ...] = STUDENT_TOOLS) -> list[str]:
         if name not in pinned:
             raise BundleError(f"{requirement.name} is needed by the student's side but not pinned in environment.txt: "
                               "pin it there")
+        if name in REMOVED_FROM_THE_KITS_VENV and not _installed(requirement.name):
+            needed[name] = requirement.name
+            todo += [Requirement(d) for d in REMOVED_FROM_THE_KITS_VENV[name]]
+            continue
         installed = metadata.version(requirement.name)
         if not SpecifierSet(f"=={pinned[name]}").contains(installed):
             raise BundleError(f"{requirement.name} {installed} is installed but environment.txt pins {pinned[name]}: "

@@ -20,8 +20,6 @@ Grading trains for the notebook's 2000 steps: with 1500 the same seeds reached o
 draws come in another order.
 """
 
-from flappy.recipes import FM_TRAIN
-
 TRAIN_SEED = 0
 EVAL_SEED = 1  # courses the notebook's own evaluation (seed 0) never showed
 
@@ -29,8 +27,18 @@ BC_EASY_MIN_MEAN = 900.0
 
 DAGGER_HARD_MIN_MEAN = 900.0
 
-FM_HARD_TRAIN = FM_TRAIN  # the notebook's budget; see above
 FM_HARD_MIN_MEAN = 750.0
+
+
+def __getattr__(name):
+    # FM_HARD_TRAIN, the notebook's budget (see above), is a TrainConfig of flappy.recipes, which imports
+    # torch: read on first use, so that the processes that only need a seed or a pass mark (every nbgrader
+    # command, through the course's config, and python -m autograder's parent) start without torch.
+    if name == "FM_HARD_TRAIN":
+        from flappy.recipes import FM_TRAIN
+
+        return FM_TRAIN
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 # Grader processes compute with this many torch threads, whatever the machine. Float
 # sums come out in a different order with another thread count, so a training would
