@@ -69,7 +69,7 @@ def no_process_may_start(monkeypatch):
     """Every process the grader would start, recorded; sandbox checks skipped, so none is expected at all."""
     started = []
     monkeypatch.setenv(sandbox.UNSANDBOXED, "1")
-    monkeypatch.setattr(grade.subprocess, "Popen", lambda *args, **kwargs: started.append(args) or 1 / 0)
+    monkeypatch.setattr(subprocess, "Popen", lambda *args, **kwargs: started.append(args) or 1 / 0)
     monkeypatch.setattr(grade, "_run_checks", lambda *args: started.append(args) or 1 / 0)
     return started
 

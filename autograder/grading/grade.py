@@ -19,8 +19,6 @@ from __future__ import annotations
 import json
 import resource
 import signal
-import subprocess
-import sys
 import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -31,6 +29,7 @@ import nbformat
 
 from autograder.grading import sandbox
 from autograder.grading.harness import course_answer_cells
+from autograder.grading.harness_server import run_harness
 from autograder.grading.repair import Unrecognised, release_notebook, repair, which_notebook
 from autograder.course.paths import tool_env
 from autograder.course.tasks import CHECKS_DIR, TASKS, Task, tasks_of
@@ -170,25 +169,20 @@ def _run_checks(task: Task, notebook: Path) -> TaskResult:
     def check() -> list | None:
         with tempfile.TemporaryDirectory(prefix="grade-") as tmp:
             report = Path(tmp) / "report.json"
-            command = [
-                sys.executable, "-m", "pytest", str(task.checks), "-q", "--assert=plain", "--no-header",
+            args = [
+                str(task.checks), "-q", "--assert=plain", "--no-header",
                 "-p", "no:cacheprovider", "-p", "autograder.grading.plugin", "--rootdir", str(CHECKS_DIR),
                 "-c", str(CHECKS_DIR / "pytest.ini"), f"--notebook={notebook}", f"--report={report}",
                 f"--worker-cpu-seconds={task.cpu_seconds}", f"--worker-wall-seconds={task.wall_seconds}",
             ]
-            harness = subprocess.Popen(command, cwd=tmp, env=_grader_env(), stdout=subprocess.PIPE,
-                                       stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
-            _limit_the_harness(harness.pid, harness_cpu_seconds(task))
-            try:
-                stdout, stderr = harness.communicate(timeout=task.harness_seconds)
-            except subprocess.TimeoutExpired:
-                harness.kill()
-                harness.communicate()
+            harness = run_harness(args, _grader_env(), tmp, lambda pid: _limit_the_harness(pid, harness_cpu_seconds(task)),
+                                  task.harness_seconds)
+            if harness.status is None:
                 ended.append(f"the checks did not finish within {task.harness_seconds} s: "
                              "does your code wait for something that never comes?")
                 return None
             if not report.exists():
-                ended.append(_why_the_harness_ended(task, harness.returncode, stdout + stderr))
+                ended.append(_why_the_harness_ended(task, harness.status, harness.output))
                 return None
             return json.loads(report.read_text())
 
