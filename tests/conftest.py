@@ -33,7 +33,7 @@ FIRST_QUEUE = [
     "test_points_come_from_the_grader_whatever_the_kernel_does_to_the_graded_cells",
 ]
 SECOND_QUEUE = [
-    "test_the_bundle_installs_in_a_fresh_environment_and_p1_runs_there",
+    "test_the_bundle_installs_in_a_fresh_environment_with_jupyter_set_up_for_students",
     "test_catalogue_end_to_end[sum_not_mean]",
     "test_catalogue_end_to_end[velocity_sign]",
     "test_a_gradebook_server_stopped_mid_run_loses_nothing_and_the_rerun_completes",

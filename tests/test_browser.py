@@ -29,7 +29,7 @@ from pathlib import Path
 
 import pytest
 
-from flappy.demos import prepare_demos
+from flappy.demos import cache_path, prepare_demos
 from flappy.recipes import BEFORE_THE_STUDIES_DEMOS, LESSON_DEMOS
 from student_env import fill_reference_answers, student_shell
 
@@ -257,7 +257,7 @@ def lab(student_env, tmp_path):
         yield running
 
 
-def _demonstrations(lab, specs) -> None:
+def _demonstrations(lab, specs, left: tuple = ()) -> None:
     """The notebook's demonstrations, copied from the test run's cache into the student's.
 
     The same code collects them there for the other tests (the data study's 1300 episodes
@@ -265,8 +265,9 @@ def _demonstrations(lab, specs) -> None:
     """
     cache = Path(student_shell(lab.root.parent)["FLAPPY_CACHE_DIR"])
     cache.mkdir(parents=True, exist_ok=True)
-    for path in prepare_demos(specs, progress=False):
-        shutil.copyfile(path, cache / path.name)
+    for spec, path in zip(specs, prepare_demos(specs, progress=False)):
+        if spec not in left:  # a set left for the notebook's run to collect into the student's own cache
+            shutil.copyfile(path, cache / path.name)
 
 
 def _code(notebook: dict) -> list[dict]:
@@ -386,7 +387,8 @@ FLIES = {P1: "BC flies the easy course.", P2: "Flow matching flies the hard cour
 
 
 def _answered_runs_all_and_validate_passes_the_code(lab, name):
-    _demonstrations(lab, LESSON_DEMOS)
+    left = (LESSON_DEMOS[0],) if name == P1 else ()
+    _demonstrations(lab, LESSON_DEMOS, left)
     fill_reference_answers(lab.root / name, written=False)
     lab.open(name)
     with _timed(f"{name} with the answers: Restart and Run All"):
@@ -399,7 +401,16 @@ def _answered_runs_all_and_validate_passes_the_code(lab, name):
     for task in _code_tasks(notebook):
         text = _text(next(c for c in code if _grade(c).get("grade_id") == task))
         assert f"{task}: all " in text and "public checks passed" in text and "FAILED" not in text, text
-    assert FLIES[name] in "".join(_text(c) for c in code)
+    said = "".join(_text(c) for c in code)
+    assert FLIES[name] in said
+    if name == P1:  # the lesson, in the student's installed environment: BC flies easy and fails hard
+        easy = float(said.split("BC on easy: ")[1].split()[0])
+        hard = float(said.split("BC on hard:")[1].split()[0])
+        assert easy >= 900 and hard < 600, (easy, hard)
+        figures = sum("image/png" in o.get("data", {}) for c in code for o in c.get("outputs", []))
+        assert figures >= 4, "the figures render"
+        cache = Path(student_shell(lab.root.parent)["FLAPPY_CACHE_DIR"])
+        assert (cache / cache_path(*LESSON_DEMOS[0]).name).is_file(), "demonstrations go to the student's cache"
 
     with _timed(f"{name} with the answers: Validate"):
         message, cut = lab.validate()

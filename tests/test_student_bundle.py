@@ -15,9 +15,7 @@ import pytest
 from autograder.course import student_bundle
 from autograder.course.paths import P1_NOTEBOOK, ROOT, SOURCE_DIR
 from autograder.course.student_bundle import ARCHIVE_NAME, BUNDLE_NAME, BundleError, find_leaks
-from flappy.demos import cache_path, prepare_demos
-from flappy.recipes import LESSON_DEMOS
-from student_env import fill_reference_answers, student_shell
+from student_env import student_shell
 
 
 @pytest.fixture(scope="module")
@@ -207,18 +205,8 @@ def test_a_leaking_bundle_is_refused_and_nothing_is_written(monkeypatch, tmp_pat
     assert list((tmp_path / "dist").iterdir()) == []
 
 
-EXECUTE_P1 = """
-import sys, nbformat
-from nbclient import NotebookClient
-path = sys.argv[1]
-notebook = nbformat.read(path, as_version=4)
-NotebookClient(notebook, timeout=600, kernel_name="python3", resources={"metadata": {"path": "."}}).execute()
-nbformat.write(notebook, path)
-"""
-
-
 @pytest.mark.slow
-def test_the_bundle_installs_in_a_fresh_environment_and_p1_runs_there(student_env, tmp_path):
+def test_the_bundle_installs_in_a_fresh_environment_with_jupyter_set_up_for_students(student_env, tmp_path):
     # The bundle, unzipped and installed as its README says (pip's exit status and output checked there):
     # the environment the run's browser tests use too (tests/student_env.py). Nothing of the kit: no
     # PYTHONPATH, no working folder inside it, a home of its own.
@@ -227,16 +215,6 @@ def test_the_bundle_installs_in_a_fresh_environment_and_p1_runs_there(student_en
 
     def run(*args, cwd=home):
         return subprocess.run([str(python), *args], cwd=cwd, env=env, capture_output=True, text=True)
-
-    # The data study's 1300 episodes: copies of the test run's sets (the grader's tests collect
-    # them too; the fingerprint is of the same code), not a second collection of minutes. One
-    # set is left for the student's run to collect into the bundle's own cache.
-    cache = tmp_path / "cache"
-    cache.mkdir()
-    left = LESSON_DEMOS[0]
-    for spec, path in zip(LESSON_DEMOS, prepare_demos(LESSON_DEMOS, progress=False)):
-        if spec != left:
-            shutil.copyfile(path, cache / path.name)
 
     probe = run("-c", "import flappy, sys; print(flappy.__file__); import autograder")
     assert str(home / ".venv") in probe.stdout and "No module named 'autograder'" in probe.stderr
@@ -260,16 +238,4 @@ def test_the_bundle_installs_in_a_fresh_environment_and_p1_runs_there(student_en
     assert "VALIDATION FAILED" in untouched.stdout and 'run_checks("test_bc_policy"' in untouched.stdout, (
         untouched.stdout[-3000:])
 
-    notebook = hw1 / P1_NOTEBOOK
-    fill_reference_answers(notebook)
-    done = run("-c", EXECUTE_P1, notebook.name, cwd=notebook.parent)
-    assert done.returncode == 0, done.stderr[-3000:]
-    executed = json.loads(notebook.read_text())
-    outputs = [o for c in executed["cells"] for o in c.get("outputs", [])]
-    assert not [o for o in outputs if o["output_type"] == "error"]
-    text = "".join("".join(o.get("text", "")) for o in outputs)
-    easy = float(text.split("BC on easy: ")[1].split()[0])
-    hard = float(text.split("BC on hard:")[1].split()[0])
-    assert easy >= 900 and hard < 600, (easy, hard)
-    assert sum("image/png" in o.get("data", {}) for o in outputs) >= 4, "the figures render"
-    assert (cache / cache_path(*left).name).is_file(), "demonstrations went to the bundle's own cache"
+    # P1 with its answers runs in this environment in tests/test_browser.py, through JupyterLab as a student runs it.
