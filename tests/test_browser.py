@@ -257,13 +257,18 @@ def lab(student_env, tmp_path):
         yield running
 
 
+def _student_cache(lab) -> Path:
+    """The demonstration cache of the student's shell that runs ``lab``."""
+    return Path(student_shell(lab.root.parent)["FLAPPY_CACHE_DIR"])
+
+
 def _demonstrations(lab, specs, left: tuple = ()) -> None:
     """The notebook's demonstrations, copied from the test run's cache into the student's.
 
     The same code collects them there for the other tests (the data study's 1300 episodes
     take minutes); what these tests watch is the notebook, not the collection.
     """
-    cache = Path(student_shell(lab.root.parent)["FLAPPY_CACHE_DIR"])
+    cache = _student_cache(lab)
     cache.mkdir(parents=True, exist_ok=True)
     for spec, path in zip(specs, prepare_demos(specs, progress=False)):
         if spec not in left:  # a set left for the notebook's run to collect into the student's own cache
@@ -409,8 +414,8 @@ def _answered_runs_all_and_validate_passes_the_code(lab, name):
         assert easy >= 900 and hard < 600, (easy, hard)
         figures = sum("image/png" in o.get("data", {}) for c in code for o in c.get("outputs", []))
         assert figures >= 4, "the figures render"
-        cache = Path(student_shell(lab.root.parent)["FLAPPY_CACHE_DIR"])
-        assert (cache / cache_path(*LESSON_DEMOS[0]).name).is_file(), "demonstrations go to the student's cache"
+        assert (_student_cache(lab) / cache_path(*LESSON_DEMOS[0]).name).is_file(), (
+            "demonstrations go to the student's cache")
 
     with _timed(f"{name} with the answers: Validate"):
         message, cut = lab.validate()

@@ -107,6 +107,9 @@ def _graded_notebooks_after(name: str) -> list[str]:
 
 
 def _demos_the_kernel_reads(rerun: str) -> tuple:
+    """The demonstration sets a kernel that runs ``rerun`` collects: none without a kernel."""
+    if rerun == "none":
+        return ()
     from flappy.recipes import BEFORE_THE_STUDIES_DEMOS, LESSON_DEMOS  # imports torch: only for a kernel's run
 
     return BEFORE_THE_STUDIES_DEMOS if rerun == "all_but_studies" else LESSON_DEMOS
@@ -128,7 +131,7 @@ class StartHiddenChecks(Preprocessor):
             # Only a kernel reads them, and only one that runs the studies reads them all; without a kernel
             # the checks collect (and cache) the few they use.
             rerun = kernel_rerun(self.config)
-            needed = () if rerun == "none" else _demos_the_kernel_reads(rerun)
+            needed = _demos_the_kernel_reads(rerun)
             if not all(cache_path(*spec).exists() for spec in needed):
                 self.log.info("Collecting the notebooks' demonstrations into the grader's cache (once per machine)")
             prepare_demos(needed, progress=False)

@@ -29,6 +29,13 @@ DAGGER_HARD_MIN_MEAN = 900.0
 
 FM_HARD_MIN_MEAN = 750.0
 
+# Grader processes compute with this many torch threads, whatever the machine. Float
+# sums come out in a different order with another thread count, so a training would
+# end in slightly different weights, and a submission near a pass mark could pass on
+# one machine and fail on another. One thread also lets a course grade several
+# submissions side by side without the processes fighting over cores.
+GRADER_THREADS = 1
+
 
 def __getattr__(name):
     # FM_HARD_TRAIN, the notebook's budget (see above), is a TrainConfig of flappy.recipes, which imports
@@ -39,11 +46,3 @@ def __getattr__(name):
 
         return FM_TRAIN
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-# Grader processes compute with this many torch threads, whatever the machine. Float
-# sums come out in a different order with another thread count, so a training would
-# end in slightly different weights, and a submission near a pass mark could pass on
-# one machine and fail on another. One thread also lets a course grade several
-# submissions side by side without the processes fighting over cores.
-GRADER_THREADS = 1
-

@@ -117,15 +117,17 @@ class _Server:
 
     def _reply(self, deadline: float | None) -> dict | None:
         """The server's next line, or None where it ended or ``deadline`` (``time.monotonic``) passed."""
-        while True:
-            wait = None if deadline is None else max(0.0, deadline - time.monotonic())
-            if not select.select([self.process.stdout], [], [], wait)[0]:
-                return None
-            line = self.process.stdout.readline()
-            return json.loads(line) if line else None
+        wait = None if deadline is None else max(0.0, deadline - time.monotonic())
+        if not select.select([self.process.stdout], [], [], wait)[0]:
+            return None
+        line = self.process.stdout.readline()
+        return json.loads(line) if line else None
 
     def run(self, args: list[str], env: dict, cwd: str, limit, timeout: float) -> HarnessRun | None:
-        """The harness of one task; None where the server failed before the harness ran."""
+        """The harness of one task; None where the server failed, and the task is to start again elsewhere.
+
+        After None the server is out of step with this end: :func:`run_harness` replaces it.
+        """
         if not self.ready:
             self.ready = bool(self._reply(None))
             if not self.ready:
@@ -134,35 +136,36 @@ class _Server:
         try:
             self.process.stdin.write(json.dumps({"args": args, "env": env, "cwd": cwd, "output": output}) + "\n")
             started = self._reply(None)
-            if not started:
-                return None
+        except (BrokenPipeError, OSError, ValueError):
+            return None
+        if not started:
+            return None
+        try:
             limit(started["pid"])
             self.process.stdin.write("go\n")
         except (BrokenPipeError, OSError, ValueError):
+            _kill(started["pid"])
             return None
+        except BaseException:  # the caller's limit failed: the harness must not run unlimited
+            _kill(started["pid"])
+            self.close()
+            raise
         ended = self._reply(time.monotonic() + timeout)
-        status = None
-        if ended is None and not self.alive():  # the server died under it: the task starts again elsewhere
-            try:
-                os.kill(started["pid"], signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-            return None
-        if ended is None:  # past the wall limit (or the server died): the harness goes, its status is not waited for
-            try:
-                os.kill(started["pid"], signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-            self._reply(time.monotonic() + 30)  # the server reaps it and says so
-        else:
-            status = ended["status"]
+        if ended is None:
+            _kill(started["pid"])
+            if not self.alive():  # the server died under it: the task starts again elsewhere
+                return None
+            # Past the wall limit: the server reaps it and says so; a server that stays silent is out of step,
+            # and the next task gets another.
+            if self._reply(time.monotonic() + 30) is None:
+                self.close()
         try:
             with open(output, encoding="utf-8", errors="replace") as handle:
                 text = handle.read()
             os.unlink(output)
         except OSError:
             text = ""
-        return HarnessRun(status, text)
+        return HarnessRun(None if ended is None else ended["status"], text)
 
     def alive(self) -> bool:
         return self.process.poll() is None
@@ -177,6 +180,13 @@ class _Server:
         except subprocess.TimeoutExpired:
             self.process.kill()
         shutil.rmtree(self.folder, ignore_errors=True)
+
+
+def _kill(pid: int) -> None:
+    try:
+        os.kill(pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
 
 
 _server: _Server | None = None
@@ -196,7 +206,6 @@ def run_harness(args: list[str], env: dict, cwd: str, limit, timeout: float) -> 
                 if _server is not None:
                     _server.close()
                 _server = _Server(env)
-                atexit.register(close)
             done = _server.run(args, env, cwd, limit, timeout)
             if done is not None:
                 return done
@@ -227,3 +236,6 @@ def close() -> None:
         if _server is not None:
             _server.close()
             _server = None
+
+
+atexit.register(close)
