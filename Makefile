@@ -6,7 +6,9 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 # nbgrader calls alembic through PATH, so the venv's bin goes first.
-RUN := PATH="$(CURDIR)/$(BIN):$$PATH" MPLBACKEND=Agg
+# TORCH_DEVICE_BACKEND_AUTOLOAD=0: torch skips its scan of every package for device back-ends, a third of
+# its import time in each process (autograder/course/paths.py, TORCH_QUICK_IMPORT).
+RUN := PATH="$(CURDIR)/$(BIN):$$PATH" MPLBACKEND=Agg TORCH_DEVICE_BACKEND_AUTOLOAD=0
 
 .PHONY: demo system-deps sandbox-deps gradebook-deps browser-deps test test-fast test-slow test-catalogue bench bench-train bench-marks bench-dagger bench-grade bench-class bench-bundle bench-threads release solutions check-release student gradescope venv clean
 

@@ -20,6 +20,11 @@ def test_sees_its_own_folder_and_environment():
 def test_waits_when_asked():
     if os.environ.get("WAIT"):
         time.sleep(600)
+
+def test_the_meta_device_is_warmed_when_asked():
+    # The meta device's first operation imports sympy, among 800 modules.
+    if "META_WARMED" in os.environ:
+        assert ("sympy" in sys.modules) == (os.environ["META_WARMED"] == "1")
 """
 
 
@@ -49,7 +54,7 @@ def test_a_forked_harness_runs_in_its_folder_with_its_environment_after_its_limi
 
     first = harness_server.run_harness(_args(path), tool_env(EXPECTED_CWD=str(work)), str(work), limit, 120)
     assert first.status == 0, first.output
-    assert "OUTPUT-OF-THE-HARNESS" in first.output and "2 passed" in first.output
+    assert "OUTPUT-OF-THE-HARNESS" in first.output and "3 passed" in first.output
     again = harness_server.run_harness(_args(path), tool_env(EXPECTED_CWD=str(work)), str(work), limit, 120)
     assert again.status == 0 and len(set(limited)) == 2  # a process of its own each time
     assert not (work / ".harness-output").exists()
@@ -93,3 +98,36 @@ def test_a_dead_server_is_replaced_and_a_task_it_dropped_runs_as_a_plain_process
     assert len(plain) == 1
     # The plain process is no fork of the server: it ran the checks with torch not imported beforehand.
     assert rerun.status == 1 and "in sys.modules" in rerun.output, rerun.output
+
+
+def test_a_warm_up_runs_once_in_the_server_and_every_later_harness_inherits_it(checks):
+    path, work = checks
+    harness_server.close()  # a server of its own, warmed by nothing yet
+
+    def run(warmed: str, warm=()):
+        env = tool_env(EXPECTED_CWD=str(work), META_WARMED=warmed)
+        return harness_server.run_harness(_args(path), env, str(work), lambda pid: None, 120, warm=warm)
+
+    first = run("0")
+    assert first.status == 0, first.output
+    asked = run("1", warm=("meta",))
+    assert asked.status == 0, asked.output
+    later = run("1")
+    assert later.status == 0, later.output
+
+
+def test_the_tasks_whose_checks_use_the_meta_device_are_the_ones_warmed_for_it():
+    import re
+
+    from autograder.course.tasks import TASKS
+    from autograder.grading.grade import META_DEVICE_TASKS
+
+    root = Path(__file__).resolve().parents[1]
+    using = set()
+    for task in TASKS.values():
+        text = task.checks.read_text()
+        for module in re.findall(r"from (flappy\.public_checks\.\w+) import", text):
+            text += (root / (module.replace(".", "/") + ".py")).read_text()
+        if 'device="meta"' in text:
+            using.add(task.grade_id)
+    assert using == META_DEVICE_TASKS

@@ -30,6 +30,12 @@ def source_notebook(name: str) -> Path:
     return SOURCE_DIR / name
 
 
+# Torch looks through every installed package's entry points for device back-ends at each import: a
+# third of its import time (0.5 s of about 1.5 s), in every kernel, grader and worker process. The kit
+# runs on the CPU and ships no such back-end.
+TORCH_QUICK_IMPORT = {"TORCH_DEVICE_BACKEND_AUTOLOAD": "0"}
+
+
 def tool_env(**extra: str) -> dict:
     """Environment for the kit's subprocesses (nbgrader, kernels, grader processes).
 
@@ -41,5 +47,7 @@ def tool_env(**extra: str) -> dict:
     env["PATH"] = str(Path(sys.executable).parent) + os.pathsep + env.get("PATH", "")
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     env.setdefault("MPLBACKEND", "Agg")
+    for name, value in TORCH_QUICK_IMPORT.items():
+        env.setdefault(name, value)
     env.update(extra)
     return env

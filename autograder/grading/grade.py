@@ -42,6 +42,9 @@ from flappy.notebook_loader import NotebookError, answer_cells, read_notebook
 HARNESS_MEMORY = 3 * 1024**3
 HARNESS_CPU_MARGIN = 120  # CPU seconds a harness may use past its worker's: start-up, the episodes, the demos
 HARNESS_CPU_STATUSES = (-signal.SIGXCPU, -signal.SIGKILL)
+# The tasks whose checks send tensors of the meta device (a student's code must follow its input's
+# device): their harness server warms that device once (harness_server.WARM_UPS).
+META_DEVICE_TASKS = frozenset({"test_fm_interpolate", "test_fm_sample"})
 
 
 class HandInError(ValueError):
@@ -176,7 +179,7 @@ def _run_checks(task: Task, notebook: Path) -> TaskResult:
                 f"--worker-cpu-seconds={task.cpu_seconds}", f"--worker-wall-seconds={task.wall_seconds}",
             ]
             harness = run_harness(args, _grader_env(), tmp, lambda pid: _limit_the_harness(pid, harness_cpu_seconds(task)),
-                                  task.harness_seconds)
+                                  task.harness_seconds, warm=("meta",) if task.grade_id in META_DEVICE_TASKS else ())
             if harness.status is None:
                 ended.append(f"the checks did not finish within {task.harness_seconds} s: "
                              "does your code wait for something that never comes?")

@@ -40,7 +40,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 from autograder.grading import sandbox
-from autograder.course.paths import ROOT, tool_env
+from autograder.course.paths import ROOT, TORCH_QUICK_IMPORT, tool_env
 
 WORKER = Path(__file__).resolve().parent / "worker.py"
 PROTOCOL = Path(__file__).resolve().parent / "protocol.py"
@@ -195,7 +195,7 @@ class SandboxedWorker:
         self._scratch = Path(tempfile.mkdtemp(prefix="worker-"))
         argv = [sys.executable, "-I", str(WORKER), "--threads", str(threads)]
         env = {"OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads), "PYTHONWARNINGS": "ignore",
-               "MPLBACKEND": "Agg"}
+               "MPLBACKEND": "Agg", **TORCH_QUICK_IMPORT}
         self.sandboxed = not sandbox.unsandboxed()
         if self.sandboxed:
             limits = sandbox.Limits(memory_bytes=WORKER_MEMORY, cpu_seconds=cpu_seconds, scratch_bytes=SCRATCH_BYTES,

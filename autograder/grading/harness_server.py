@@ -8,14 +8,15 @@ the grader's side once and then, for each task, forks a child that runs ``pytest
 with the task's arguments. The child is a fresh process as before: its own working
 folder, environment, output file and exit status, and the limits the grader sets on
 it from outside (:func:`autograder.grading.grade._limit_the_harness`) before it runs a
-line: it waits for the grader's word after that. The server itself never computes
-(no torch threads exist when it forks) and runs no student code; the student's code
-runs, as before, in the sandboxed worker the harness starts.
+line: it waits for the grader's word after that. The server itself computes nothing
+but the warm-ups a task asks for (:data:`WARM_UPS`, once each; no torch threads exist
+when it forks) and runs no student code; the student's code runs, as before, in the
+sandboxed worker the harness starts.
 
 Where the server cannot be started or stops answering, the task's harness is started
 as a plain ``python -m pytest`` process instead: slower, the same grade.
 
-Protocol (JSON lines): the grader sends ``{"args", "env", "cwd", "output"}``; the
+Protocol (JSON lines): the grader sends ``{"args", "env", "cwd", "output", "warm"}``; the
 server answers ``{"pid"}``; the grader limits that process and sends ``"go"``; the
 server answers ``{"status"}`` when the child ended (``-N`` for signal N, as
 ``subprocess`` reports it).
@@ -40,6 +41,17 @@ from dataclasses import dataclass
 PRELOAD = ("torch", "numpy", "pytest", "autograder.grading.plugin", "autograder.grading.harness",
            "autograder.grading.protocol", "autograder.grading.training_cache", "flappy.public_checks",
            "flappy.rollout", "flappy.probes", "flappy.recipes")
+
+
+def _warm_the_meta_device() -> None:
+    import torch
+
+    _ = torch.empty(1, device="meta") + 1
+
+
+# What a task's order may ask the server to do once before forking (and every later harness inherits):
+# the meta device's first operation costs 1.5 to 2 s of CPU, and only some checks use it.
+WARM_UPS = {"meta": _warm_the_meta_device}
 
 
 @dataclass
@@ -86,8 +98,13 @@ def serve() -> None:
     replies = sys.stdout
     replies.write(json.dumps({"ready": True}) + "\n")
     replies.flush()
+    warmed = set()
     for line in sys.stdin:
         order = json.loads(line)
+        for name in order.get("warm", ()):
+            if name not in warmed:
+                WARM_UPS[name]()
+                warmed.add(name)
         go_read, go_write = os.pipe()
         pid = os.fork()
         if pid == 0:
@@ -123,7 +140,7 @@ class _Server:
         line = self.process.stdout.readline()
         return json.loads(line) if line else None
 
-    def run(self, args: list[str], env: dict, cwd: str, limit, timeout: float) -> HarnessRun | None:
+    def run(self, args: list[str], env: dict, cwd: str, limit, timeout: float, warm=()) -> HarnessRun | None:
         """The harness of one task; None where the server failed, and the task is to start again elsewhere.
 
         After None the server is out of step with this end: :func:`run_harness` replaces it.
@@ -134,7 +151,8 @@ class _Server:
                 return None
         output = os.path.join(cwd, ".harness-output")
         try:
-            self.process.stdin.write(json.dumps({"args": args, "env": env, "cwd": cwd, "output": output}) + "\n")
+            self.process.stdin.write(json.dumps({"args": args, "env": env, "cwd": cwd, "output": output,
+                                                "warm": list(warm)}) + "\n")
             started = self._reply(None)
         except (BrokenPipeError, OSError, ValueError):
             return None
@@ -193,11 +211,12 @@ _server: _Server | None = None
 _server_lock = threading.Lock()
 
 
-def run_harness(args: list[str], env: dict, cwd: str, limit, timeout: float) -> HarnessRun:
+def run_harness(args: list[str], env: dict, cwd: str, limit, timeout: float, warm=()) -> HarnessRun:
     """Run ``python -m pytest ARGS`` in ``cwd`` with ``env``; ``limit(pid)`` before it starts; kill it after ``timeout`` s.
 
     Forked from this process's harness server where it answers (one task at a time; a
     second thread meanwhile starts a plain process), else started as a plain process.
+    ``warm`` names :data:`WARM_UPS` the server does first, once.
     """
     global _server
     if _server_lock.acquire(blocking=False):
@@ -206,7 +225,7 @@ def run_harness(args: list[str], env: dict, cwd: str, limit, timeout: float) -> 
                 if _server is not None:
                     _server.close()
                 _server = _Server(env)
-            done = _server.run(args, env, cwd, limit, timeout)
+            done = _server.run(args, env, cwd, limit, timeout, warm)
             if done is not None:
                 return done
             _server.close()

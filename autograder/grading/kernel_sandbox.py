@@ -73,7 +73,8 @@ KERNEL_LIMITS = sandbox.Limits(
 
 # What the kernel gets of the grader's environment (nothing else: no paths of the host).
 PASSED_ENV = ("NBGRADER_EXECUTION", "MPLBACKEND", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS",
-              "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS", "PYTHONHASHSEED", "PYTHONWARNINGS", "TZ")
+              "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS", "PYTHONHASHSEED", "PYTHONWARNINGS", "TZ",
+              "TORCH_DEVICE_BACKEND_AUTOLOAD")
 
 # Torch threads of the kernel where the grader's environment sets neither variable: one, as the
 # hidden checks use. The kernel shares the machine with the checks (and, on a grading machine, with other

@@ -141,9 +141,8 @@ def main(argv=None) -> int:
     # Chosen (and cached) now, while the scratch folder is empty: torch asks for it lazily,
     # and a student's disk filler must not make the student's own correct code fail.
     tempfile.gettempdir()
-    # What a first check would otherwise wait for (meta tensors' registrations, autograd's engine,
-    # the loader), done now, while the harness is starting up on the other core.
-    _ = torch.empty(1, device="meta") + 1
+    # What a first check would otherwise wait for (autograd's engine, the loader), done now. Not the
+    # meta device's first operation: it costs 1.5 to 2 s of CPU, and only two of P2's checks use it.
     probe = torch.zeros(1, requires_grad=True)
     (probe * 2).sum().backward()
     import flappy.notebook_loader  # noqa: F401
