@@ -21,6 +21,10 @@ def test_waits_when_asked():
     if os.environ.get("WAIT"):
         time.sleep(600)
 
+def test_loads_no_plugin_it_was_not_given():
+    if "ONLY_NAMED_PLUGINS" in os.environ:
+        assert not any(name.startswith(("xdist", "pytest_timeout", "anyio.pytest_plugin")) for name in sys.modules)
+
 def test_the_meta_device_is_warmed_when_asked():
     # The meta device's first operation imports sympy, among 800 modules.
     if "META_WARMED" in os.environ:
@@ -54,7 +58,7 @@ def test_a_forked_harness_runs_in_its_folder_with_its_environment_after_its_limi
 
     first = harness_server.run_harness(_args(path), tool_env(EXPECTED_CWD=str(work)), str(work), limit, 120)
     assert first.status == 0, first.output
-    assert "OUTPUT-OF-THE-HARNESS" in first.output and "3 passed" in first.output
+    assert "OUTPUT-OF-THE-HARNESS" in first.output and f"{CHECKS.count('def test_')} passed" in first.output
     again = harness_server.run_harness(_args(path), tool_env(EXPECTED_CWD=str(work)), str(work), limit, 120)
     assert again.status == 0 and len(set(limited)) == 2  # a process of its own each time
     assert not (work / ".harness-output").exists()
@@ -69,6 +73,18 @@ def test_a_failing_harness_reports_its_status_and_one_past_its_wall_limit_is_kil
     assert stuck.status is None
     after = harness_server.run_harness(_args(path), tool_env(EXPECTED_CWD=str(work)), str(work), lambda pid: None, 120)
     assert after.status == 0, after.output  # the server goes on serving
+
+
+def test_the_graders_harness_loads_only_the_plugins_it_names(checks):
+    from autograder.grading.grade import _grader_env
+
+    path, work = checks
+    env = {**_grader_env(), "EXPECTED_CWD": str(work), "ONLY_NAMED_PLUGINS": "1"}
+    done = harness_server.run_harness(_args(path), env, str(work), lambda pid: None, 120)
+    assert done.status == 0, done.output
+    without = harness_server.run_harness(_args(path), {**env, "PYTEST_DISABLE_PLUGIN_AUTOLOAD": ""}, str(work),
+                                         lambda pid: None, 120)
+    assert without.status == 1 and "AssertionError" in without.output  # the check sees when plugins load
 
 
 def test_a_signal_is_reported_as_subprocess_reports_it(checks):

@@ -150,8 +150,11 @@ class TaskResult:
 
 
 def _grader_env() -> dict:
+    # PYTEST_DISABLE_PLUGIN_AUTOLOAD: a harness loads its one plugin by name (-p), not every pytest plugin
+    # installed on the grading machine; loading those (xdist, timeout, anyio...) cost 1 s of each task.
     threads = str(GRADER_THREADS)
-    return tool_env(PYTHONWARNINGS="ignore", OMP_NUM_THREADS=threads, MKL_NUM_THREADS=threads)
+    return tool_env(PYTHONWARNINGS="ignore", OMP_NUM_THREADS=threads, MKL_NUM_THREADS=threads,
+                    PYTEST_DISABLE_PLUGIN_AUTOLOAD="1")
 
 
 def grade_task(task: Task, notebook: Path) -> TaskResult:
