@@ -6,7 +6,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 # nbgrader calls alembic through PATH, so the venv's bin goes first.
-# TORCH_DEVICE_BACKEND_AUTOLOAD=0: torch skips its scan of every package for device back-ends, a third of
+# TORCH_DEVICE_BACKEND_AUTOLOAD=0: torch skips its scan of every package for device back-ends, a quarter of
 # its import time in each process (autograder/course/paths.py, TORCH_QUICK_IMPORT).
 RUN := PATH="$(CURDIR)/$(BIN):$$PATH" MPLBACKEND=Agg TORCH_DEVICE_BACKEND_AUTOLOAD=0
 

@@ -31,7 +31,7 @@ def source_notebook(name: str) -> Path:
 
 
 # Torch looks through every installed package's entry points for device back-ends at each import: a
-# third of its import time (0.5 s of about 1.5 s), in every kernel, grader and worker process. The kit
+# quarter of its import time (0.5 s of about 2 s), in every kernel, grader and worker process. The kit
 # runs on the CPU and ships no such back-end.
 TORCH_QUICK_IMPORT = {"TORCH_DEVICE_BACKEND_AUTOLOAD": "0"}
 
