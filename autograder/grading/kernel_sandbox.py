@@ -57,6 +57,7 @@ from jupyter_client.manager import AsyncKernelManager
 from nbformat import NotebookNode
 from traitlets import default
 
+from autograder.course.paths import TORCH_QUICK_IMPORT
 from autograder.grading import sandbox
 
 __all__ = ["KERNEL_LIMITS", "PASSED_ENV", "SandboxedKernelManager", "is_autograde_command", "note_if_unsandboxed",
@@ -74,7 +75,7 @@ KERNEL_LIMITS = sandbox.Limits(
 # What the kernel gets of the grader's environment (nothing else: no paths of the host).
 PASSED_ENV = ("NBGRADER_EXECUTION", "MPLBACKEND", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS",
               "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS", "PYTHONHASHSEED", "PYTHONWARNINGS", "TZ",
-              "TORCH_DEVICE_BACKEND_AUTOLOAD")
+              *TORCH_QUICK_IMPORT)
 
 # Torch threads of the kernel where the grader's environment sets neither variable: one, as the
 # hidden checks use. The kernel shares the machine with the checks (and, on a grading machine, with other
@@ -249,7 +250,8 @@ class SandboxedKernelManager(AsyncKernelManager):
         command, env = sandbox.prepare(
             argv, scratch=home / "work", read_only=shown + ([demos] if demos else []),
             pythonpath=[home / "lib"], writable=[home / "ipc"], limits=self.limits,
-            env={**({} if any(name in host_env for name in KERNEL_THREADS) else KERNEL_THREADS),
+            # TORCH_QUICK_IMPORT also where the grader's own environment lacks it (nbgrader run from a shell).
+            env={**TORCH_QUICK_IMPORT, **({} if any(name in host_env for name in KERNEL_THREADS) else KERNEL_THREADS),
                  **{name: host_env[name] for name in PASSED_ENV if name in host_env},
                  **({"FLAPPY_CACHE_DIR": str(demos)} if demos else {}),
                  # The grader's pid means nothing in the sandbox's PID namespace; 1 = no parent to watch
