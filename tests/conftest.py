@@ -99,12 +99,15 @@ def _private_cache(request, tmp_path_factory, monkeypatch):
     ``AUTOGRADER_TRAIN_CACHE`` each distinct training and evaluation runs once per run of
     the tests, whichever test needs it first, and with ``AUTOGRADER_REPORT_CACHE`` each
     distinct task's checks on the same answers (autograder/grading/training_cache.py,
-    whose keys tests/test_rerun_and_cache.py holds apart). Every nbgrader, Dask worker and
-    grader process a test starts inherits them.
+    whose keys tests/test_rerun_and_cache.py holds apart); with ``AUTOGRADER_COURSE_CACHE``
+    each distinct course folder with its own SQLite gradebook is generated once
+    (autograder/course/upkeep.py). Every nbgrader, Dask worker and grader process a test
+    starts inherits them.
     """
     shared = shared_tmp(tmp_path_factory)
     monkeypatch.setenv("FLAPPY_CACHE_DIR", str(shared / "flappy-cache"))
     monkeypatch.setenv("AUTOGRADER_TRAIN_CACHE", str(shared / "grader-training"))
+    monkeypatch.setenv("AUTOGRADER_COURSE_CACHE", str(shared / "courses"))
     if request.module.__name__.rpartition(".")[2] in CHECKS_RUN_AFRESH:
         monkeypatch.delenv("AUTOGRADER_REPORT_CACHE", raising=False)
     else:

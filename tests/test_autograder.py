@@ -84,15 +84,15 @@ def test_code_that_waits_is_not_cut_at_its_cpu_time_but_at_the_wall_backstop(tmp
     from autograder.grading import grade
 
     waits_once = ("    import time\n    if not hasattr(time, 'waited'):\n        time.waited = True\n"
-                  "        time.sleep(25)\n    return F.mse_loss(policy(states), actions)\n")
+                  "        time.sleep(15)\n    return F.mse_loss(policy(states), actions)\n")
     path = _write(tmp_path, P1, "bc_loss", "    return F.mse_loss(policy(states), actions)\n", waits_once)
-    result = grade.grade_task(_with_limits(monkeypatch, "test_bc_loss", cpu_seconds=20), path)
+    result = grade.grade_task(_with_limits(monkeypatch, "test_bc_loss", cpu_seconds=12), path)
     assert (result.points, result.messages) == (TASKS["test_bc_loss"].points, []), result.messages
 
     path = _write(tmp_path, P1, "bc_loss", "    return F.mse_loss(policy(states), actions)\n",
                   "    import time\n    time.sleep(10**6)\n")
-    result = grade.grade_task(_with_limits(monkeypatch, "test_bc_loss", cpu_seconds=20, wall_backstop=25), path)
-    assert result.points == 0 and "did not finish within the grader's 25 s" in result.messages[0], result.messages
+    result = grade.grade_task(_with_limits(monkeypatch, "test_bc_loss", cpu_seconds=12, wall_backstop=15), path)
+    assert result.points == 0 and "did not finish within the grader's 15 s" in result.messages[0], result.messages
 
 
 def test_task_limits_are_whole_seconds_and_the_wall_backstop_leaves_room_for_a_busy_machine():

@@ -68,3 +68,41 @@ def test_an_answer_key_run_with_an_error_is_refused_though_the_cell_lets_run_all
     with pytest.raises(SystemExit, match="a broken reference answer"):
         execute_solutions(root=tmp_path, only=[name])
     assert not (tmp_path / "solutions" / ASSIGNMENT / name).exists()
+
+
+def test_a_kept_course_is_generated_once_per_distinct_course_and_never_for_a_database_server(tmp_path, monkeypatch):
+    import shutil
+
+    from autograder.course import upkeep
+
+    monkeypatch.setenv(upkeep.COURSE_CACHE_VARIABLE, str(tmp_path / "kept"))
+    upkeep.make_course_folder(tmp_path / "first")
+    generated = []
+
+    def generate(*args, **kwargs):
+        generated.append(kwargs["cwd"])
+        raise RuntimeError("nbgrader ran")
+
+    monkeypatch.setattr(upkeep.subprocess, "run", generate)
+    upkeep.make_course_folder(tmp_path / "second")  # the same course: copied, nbgrader not run
+    assert generated == []
+    for name in NOTEBOOKS:
+        release = f"release/{ASSIGNMENT}/{name}"
+        assert (tmp_path / "second" / release).read_bytes() == (tmp_path / "first" / release).read_bytes()
+    assert (tmp_path / "second" / "gradebook.db").read_bytes() == (tmp_path / "first" / "gradebook.db").read_bytes()
+
+    other = tmp_path / "other-kit"  # one changed cell of the course: generated afresh
+    shutil.copytree(ROOT / "source", other / "source")
+    shutil.copy(ROOT / "nbgrader_config.py", other)
+    notebook = other / "source" / ASSIGNMENT / NOTEBOOKS[0]
+    nb = json.loads(notebook.read_text())
+    nb["cells"][0]["source"] = ["# another title\n"]
+    notebook.write_text(json.dumps(nb))
+    for folder, kwargs in ((tmp_path / "third", {"root": other}),
+                           (tmp_path / "fourth", {"db_url": "postgresql://nobody@localhost/nothing"})):
+        with pytest.raises(RuntimeError, match="nbgrader ran"):
+            upkeep.make_course_folder(folder, **kwargs)
+        assert generated[-1] == folder
+    monkeypatch.delenv(upkeep.COURSE_CACHE_VARIABLE)
+    with pytest.raises(RuntimeError, match="nbgrader ran"):
+        upkeep.make_course_folder(tmp_path / "fifth")  # not asked for: always generated

@@ -160,6 +160,41 @@ def test_an_outcome_is_computed_once_per_answer_text_and_read_back_exactly(tmp_p
     assert calls == [1, 3, 4, 5, 6, 7]
 
 
+def test_episodes_of_one_training_are_shared_only_where_the_first_answer_is_the_same_bit_for_bit(
+        tmp_path, monkeypatch):
+    from flappy import evaluate
+    from autograder.grading.training_cache import flights_once
+
+    monkeypatch.setenv("AUTOGRADER_TRAIN_CACHE", str(tmp_path / "cache"))
+    queries = []
+
+    def actor(height):
+        def act(states):
+            queries.append(height)
+            return np.full((len(states), 20), height, dtype=np.float32)
+        return act
+
+    def fly(training, height, evaluation="hard, 3 episodes, seed 0", seed=0):
+        queries.clear()
+        result = flights_once(actor(height), training, evaluation,
+                              lambda a: evaluate(a, "hard", n_episodes=3, seed=seed, progress=False))
+        return result, len(queries)
+
+    first, asked = fly("training-a", 0.5)
+    assert asked > 1  # flown: a constant height takes several chunks to crash
+    again, asked = fly("training-a", 0.5)
+    assert asked == 1, "the first answer was the same: read back"
+    assert again.lengths.tolist() == first.lengths.tolist() and again.crashes == first.crashes
+    assert again.crash_pipe_kinds == first.crash_pipe_kinds and again.pipes_passed.tolist() == first.pipes_passed.tolist()
+    # One float32 step apart, another training, other episodes: each flown afresh.
+    assert fly("training-a", float(np.nextafter(np.float32(0.5), np.float32(1))))[1] > 1
+    assert fly("training-b", 0.5)[1] > 1
+    assert fly("training-a", 0.5, "hard, 3 episodes, seed 1", seed=1)[1] > 1
+    assert fly(None, 0.5)[1] > 1  # no training key: the training was not shared
+    monkeypatch.delenv("AUTOGRADER_TRAIN_CACHE")
+    assert fly("training-a", 0.5)[1] > 1  # real grading: always afresh
+
+
 def test_two_graders_needing_one_outcome_compute_it_once(tmp_path, monkeypatch):
     from autograder.grading.training_cache import episodes_once
 

@@ -31,9 +31,19 @@ def copy_course_files(folder: Path, root: Path = ROOT) -> None:
                     ignore=shutil.ignore_patterns(".ipynb_checkpoints", "__pycache__"))
 
 
+# A run that makes many course folders of one kit (the kit's tests) may name a folder here: each distinct
+# course (its files, the kit's code, nbgrader's version) is generated once, and copied after that.
+COURSE_CACHE_VARIABLE = "AUTOGRADER_COURSE_CACHE"
+
+
 def make_course_folder(folder: Path, root: Path = ROOT, db_url: str | None = None) -> None:
     """Copy the course files into ``folder`` and run ``nbgrader generate_assignment`` (into ``db_url`` if given)."""
     copy_course_files(folder, root)
+    # Only a course with its own SQLite gradebook is a folder alone; a database server's rows are elsewhere.
+    kept = _kept_course(folder) if db_url is None else None
+    if kept is not None and kept.is_dir():
+        shutil.copytree(kept, folder, dirs_exist_ok=True)
+        return
     database = ["--db", db_url] if db_url else []
     done = subprocess.run(
         [sys.executable, "-m", "nbgrader", "generate_assignment", ASSIGNMENT, "--force", *database],
@@ -42,6 +52,38 @@ def make_course_folder(folder: Path, root: Path = ROOT, db_url: str | None = Non
     if done.returncode != 0:
         raise RuntimeError(f"nbgrader generate_assignment failed (exit {done.returncode}):\n"
                            f"{done.stdout[-2000:]}\n{done.stderr[-3000:]}")
+    if kept is not None:
+        _keep_course(folder, kept)
+
+
+def _kept_course(folder: Path) -> Path | None:
+    """Where the generated course of ``folder``'s files is kept (``None`` unless the run asks for it)."""
+    import hashlib
+    import os
+    from importlib.metadata import version
+
+    cache = os.environ.get(COURSE_CACHE_VARIABLE)
+    if not cache:
+        return None
+    digest = hashlib.sha256(version("nbgrader").encode())
+    # The course's own files, and the kit's code that nbgrader_config.py loads into nbgrader.
+    for base, paths in ((folder, folder.rglob("*")),
+                        (ROOT, [p for pattern in ("autograder/**/*.py", "flappy/**/*.py") for p in ROOT.glob(pattern)])):
+        for path in sorted(p for p in paths if p.is_file()):
+            digest.update(path.relative_to(base).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    return Path(cache) / f"course-{digest.hexdigest()[:24]}"
+
+
+def _keep_course(folder: Path, kept: Path) -> None:
+    """Copy the generated ``folder`` to ``kept`` whole or not at all (two makers of one course both may)."""
+    kept.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=kept.name + ".", dir=kept.parent))
+    try:
+        shutil.copytree(folder, staging, dirs_exist_ok=True,
+                        ignore=shutil.ignore_patterns(".ipynb_checkpoints", "__pycache__"))
+        staging.rename(kept)
+    except OSError:  # the other one was first: its copy is the same
+        shutil.rmtree(staging, ignore_errors=True)
 
 
 def generate_release(root: Path = ROOT) -> dict[str, dict]:

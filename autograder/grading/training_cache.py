@@ -10,8 +10,12 @@ work is done once per folder, and every later grading that needs it reads it bac
   thread, fixed seeds), so reading them back changes no grade;
 * a **flow-matching training** is also keyed by what the student's ``interpolate`` and
   ``flow_matching_loss`` compute on a fixed probe (same random draws, same values to
-  1e-4), so variants of other styles that train alike share one training; each one's
-  own ``sample`` still flies the episodes;
+  1e-4), so variants of other styles that train alike share one training;
+* the **episodes** of such a shared training are keyed by that training, the
+  evaluation, and the first query of the episodes: the chunks the student's own
+  ``sample`` returns for all their start states, bit for bit. A ``sample`` that
+  computes anything else (another noise, another step, another RNG state left by
+  the notebook) answers differently and flies its own episodes;
 * a **report** of a task's checks, where ``AUTOGRADER_REPORT_CACHE`` names a folder too,
   is keyed like an outcome by the answer cells' text, the notebook's name, the whole
   task (checks, points, limits) and the grader's code. Only a report whose checks all
@@ -78,15 +82,29 @@ def outcome_key(notebook_text: str, task: str, config, seed: int) -> str:
     return hashlib.sha256(salt.encode()).hexdigest()[:24]
 
 
+def _saved_result(result) -> dict:
+    import numpy as np
+
+    return {"mode": result.mode, "seed": result.seed, "lengths": np.asarray(result.lengths).tolist(),
+            "crashes": list(result.crashes), "crash_pipe_kinds": list(result.crash_pipe_kinds),
+            "pipes_passed": None if result.pipes_passed is None else np.asarray(result.pipes_passed).tolist()}
+
+
+def _read_result(saved: dict):
+    import numpy as np
+
+    from flappy.rollout import EvalResult
+
+    return EvalResult(saved["mode"], saved["seed"], np.asarray(saved["lengths"]), saved["crashes"],
+                      None if saved["pipes_passed"] is None else np.asarray(saved["pipes_passed"]),
+                      saved["crash_pipe_kinds"])
+
+
 def episodes_once(notebook: Path, task: str, config, seed: int, fly):
     """``(EvalResult, losses)`` of ``fly() -> (EvalResult, TrainResult)``, read back where this code already flew.
 
     ``notebook``: the hand-in being graded; without ``AUTOGRADER_TRAIN_CACHE`` this is ``fly()``.
     """
-    import numpy as np
-
-    from flappy.rollout import EvalResult
-
     folder = _folder()
     if folder is None:
         result, run = fly()
@@ -95,18 +113,57 @@ def episodes_once(notebook: Path, task: str, config, seed: int, fly):
     with _locked(path):
         if path.exists():
             saved = json.loads(path.read_text())
-            result = EvalResult(saved["mode"], saved["seed"], np.asarray(saved["lengths"]), saved["crashes"],
-                                None if saved["pipes_passed"] is None else np.asarray(saved["pipes_passed"]),
-                                saved["crash_pipe_kinds"])
-            return result, saved["losses"]
+            return _read_result(saved), saved["losses"]
         result, run = fly()
-        saved = {"mode": result.mode, "seed": result.seed, "lengths": np.asarray(result.lengths).tolist(),
-                 "crashes": list(result.crashes), "crash_pipe_kinds": list(result.crash_pipe_kinds),
-                 "pipes_passed": None if result.pipes_passed is None else np.asarray(result.pipes_passed).tolist(),
-                 "losses": [float(loss) for loss in run.losses]}
+        saved = {**_saved_result(result), "losses": [float(loss) for loss in run.losses]}
         with atomic_open(path, "w") as handle:
             json.dump(saved, handle)
         return result, saved["losses"]
+
+
+class _FlownBefore(Exception):
+    """Raised from the first query of episodes that were flown before, to stop them and read them back."""
+
+    def __init__(self, result):
+        super().__init__("these episodes were flown before")
+        self.result = result
+
+
+def flights_once(actor, training: str | None, evaluation: str, fly):
+    """``fly(actor) -> EvalResult``, read back where an actor of the same training answered the first query alike.
+
+    ``training``: the key :func:`trained_flow_policy` gave (``None`` without the cache:
+    then this is ``fly(actor)``); ``evaluation`` names the episodes (course, number,
+    seed). The first query is the real one, with the worker's random state as the
+    episodes find it, so reading back changes nothing that flying would have given.
+    """
+    import numpy as np
+
+    folder = _folder()
+    if folder is None or training is None:
+        return fly(actor)
+    seen = {}
+
+    def first_answer_checked(states):
+        chunks = actor(states)
+        if not seen:
+            digest = hashlib.sha256(json.dumps([training, evaluation, _kit_digest()]).encode())
+            for array in (states, chunks):
+                array = np.ascontiguousarray(array)
+                digest.update(repr((array.dtype.str, array.shape)).encode() + array.tobytes())
+            seen["path"] = path = folder / f"flights-{digest.hexdigest()[:24]}.json"
+            if path.exists():
+                raise _FlownBefore(_read_result(json.loads(path.read_text())))
+        return chunks
+
+    try:
+        result = fly(first_answer_checked)
+    except _FlownBefore as flown:
+        return flown.result
+    if "path" in seen:  # two graders flying the same episodes at once both write the same file, atomically
+        with atomic_open(seen["path"], "w") as handle:
+            json.dump(_saved_result(result), handle)
+    return result
 
 
 def flow_behaviour_key(defs, config, seed: int) -> str:
@@ -135,10 +192,11 @@ def flow_behaviour_key(defs, config, seed: int) -> str:
 
 
 def trained_flow_policy(worker, config, seed: int):
-    """``(actor, TrainResult)`` for the student's definitions in ``worker``; see the module docstring.
+    """``(actor, TrainResult, key)`` for the student's definitions in ``worker``; see the module docstring.
 
     The training runs in the sandboxed worker; the cache lives here, holding weights
-    (tensors) that the harness received as data and hands back as data.
+    (tensors) that the harness received as data and hands back as data. ``key`` names
+    the training for :func:`flights_once` (``None`` without the cache).
     """
     import torch
 
@@ -148,16 +206,17 @@ def trained_flow_policy(worker, config, seed: int):
     folder = _folder()
     if folder is None:
         actor, run, _ = trained_policy(worker, "flow", "hard", seed, config)
-        return actor, run
-    path = folder / f"fm-{flow_behaviour_key(worker.defs, config, seed)}.pt"
+        return actor, run, None
+    key = flow_behaviour_key(worker.defs, config, seed)
+    path = folder / f"fm-{key}.pt"
     with _locked(path):
         if path.exists():
             saved = torch.load(path, weights_only=True)
-            return worker.flow_policy(seed, saved["model"]), TrainResult(losses=saved["losses"], seconds=0.0)
+            return worker.flow_policy(seed, saved["model"]), TrainResult(losses=saved["losses"], seconds=0.0), key
         actor, run, weights = trained_policy(worker, "flow", "hard", seed, config, keep_weights=True)
         with atomic_open(path, "wb") as handle:
             torch.save({"model": weights, "losses": run.losses}, handle)
-        return actor, run
+        return actor, run, key
 
 
 # How a check's message reads when the worker met a limit or died (autograder.grading.harness, _why_it_ended,
