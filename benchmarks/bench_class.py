@@ -26,6 +26,9 @@ CLASS = {f"s{i}": {P1: kind} for i, kind in enumerate(
     ["reference", "reference", "bc_sum_loss", "bc_l1_loss", "no_sigmoid", "two_layers", "bc_explicit_mean",
      "release"])}
 PROJECTED_STUDENTS, PROJECTED_MACHINES, PROJECTED_CORES = 200, 4, 16
+# This benchmark's CPU per student on 2026-12-14 (df1c122), when autograde's kernel re-ran every notebook:
+# the figure the course's `rerun` setting and the lighter grader processes are measured against.
+BEFORE_RERUN_SETTING = {"date": "2026-12-14", "commit": "df1c122", "cpu_per_student": {1: 91, 2: 95}}
 
 
 def _busy_seconds() -> float:
@@ -84,6 +87,10 @@ def main() -> None:
         rows.append(f"| {workers} | {wall:.0f} s | {len(CLASS) * 3600 / wall:.0f} | {statistics.median(tasks):.0f} s "
                     f"({min(tasks):.0f}–{max(tasks):.0f}) | {busy / len(CLASS):.0f} s |")
         print(rows[-1], flush=True)
+    before = BEFORE_RERUN_SETTING
+    against = [f"{round(busy / len(CLASS))} s against {before['cpu_per_student'][w]} s with {w} worker"
+               f"{'' if w == 1 else 's'} ({round(busy / len(CLASS)) / before['cpu_per_student'][w]:.2f}×)"
+               for w, (_, busy) in per_student.items() if w in before["cpu_per_student"]]
     one, busy = per_student[min(per_student)]
     cpu = busy / len(CLASS)
     task = statistics.mean(g.seconds for g in one.values())
@@ -112,6 +119,8 @@ def main() -> None:
         f"{cpu / task:.2f} cores busy: a harness and its sandboxed worker work side by side at times (and the "
         "kernel beside them where one runs), so two workers on two cores gain less than twice.",
         "",
+        *([f"CPU per student against this benchmark on {before['date']} (at {before['commit']}, when autograde's "
+           "kernel re-ran every notebook): " + "; ".join(against) + ".", ""] if against else []),
         f"Projection (from these measured means, not measured itself): {PROJECTED_STUDENTS} students on "
         f"{PROJECTED_MACHINES} machines × {PROJECTED_CORES} cores = {cores} cores, {workers} workers "
         f"(≈ {per_task_cores:.2f} cores each), {rounds} rounds of {task:.0f} s ≈ {projected / 60:.0f} minutes for "
