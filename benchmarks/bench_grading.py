@@ -28,11 +28,12 @@ from benchmarks.results import machine_line, median_row, write_section
 # Run in the kit whose grading is timed (this one, or a baseline's worktree): prints one JSON line.
 # The demonstrations the notebooks collect are put in the flappy cache first, timed apart: a grading
 # machine collects them once, so the figure of interest is a round with them in place. The grader's
-# shared-training cache of the kit's tests is off: every grading trains and flies afresh.
+# tests' caches are off: every grading trains, flies and checks afresh, and every course is generated.
 MEASURE = """
 import json, os, subprocess, sys, tempfile, time
 from pathlib import Path
-os.environ.pop("AUTOGRADER_TRAIN_CACHE", None)
+for variable in ("AUTOGRADER_TRAIN_CACHE", "AUTOGRADER_REPORT_CACHE", "AUTOGRADER_COURSE_CACHE"):
+    os.environ.pop(variable, None)
 from autograder.classroom.class_round import autograde, hand_in, make_course, nbgrader
 from autograder.course.paths import P1_NOTEBOOK as P1, P2_NOTEBOOK as P2, SOURCE_DIR as SOURCE
 from flappy.demos import collect_demos
