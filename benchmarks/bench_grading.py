@@ -27,8 +27,8 @@ from benchmarks.results import machine_line, median_row, write_section
 
 # Run in the kit whose grading is timed (this one, or a baseline's worktree): prints one JSON line.
 # The demonstrations the notebooks collect are put in the flappy cache first, timed apart: a grading
-# machine collects them once, so the figure of interest is a round with them in place. The grader's
-# tests' caches are off: every grading trains, flies and checks afresh, and every course is generated.
+# machine collects them once, so the figure of interest is a round with them in place. The caches of the
+# kit's tests are off: every grading trains, flies and checks afresh, and every course is generated.
 MEASURE = """
 import json, os, subprocess, sys, tempfile, time
 from pathlib import Path
