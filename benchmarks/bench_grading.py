@@ -34,8 +34,12 @@ import json, os, subprocess, sys, tempfile, time
 from pathlib import Path
 for variable in ("AUTOGRADER_TRAIN_CACHE", "AUTOGRADER_REPORT_CACHE", "AUTOGRADER_COURSE_CACHE"):
     os.environ.pop(variable, None)
-from autograder.classroom.class_round import autograde, hand_in, make_course, nbgrader
-from autograder.course.paths import P1_NOTEBOOK as P1, P2_NOTEBOOK as P2, SOURCE_DIR as SOURCE
+try:
+    from autograder.classroom.class_round import autograde, hand_in, make_course, nbgrader
+    from autograder.course.paths import P1_NOTEBOOK as P1, P2_NOTEBOOK as P2, SOURCE_DIR as SOURCE
+except ModuleNotFoundError:  # a kit from before autograder/ held packages (such as --baseline 5a02950)
+    from autograder.classroom import autograde, hand_in, make_course, nbgrader
+    from autograder.repo import P1_NOTEBOOK as P1, P2_NOTEBOOK as P2, SOURCE_DIR as SOURCE
 from flappy.demos import collect_demos
 
 def busy():
