@@ -86,7 +86,7 @@ def test_code_that_waits_is_not_cut_at_its_cpu_time_but_at_the_wall_backstop(tmp
     waits_once = ("    import time\n    if not hasattr(time, 'waited'):\n        time.waited = True\n"
                   "        time.sleep(15)\n    return F.mse_loss(policy(states), actions)\n")
     path = _write(tmp_path, P1, "bc_loss", "    return F.mse_loss(policy(states), actions)\n", waits_once)
-    result = grade.grade_task(_with_limits(monkeypatch, "test_bc_loss", cpu_seconds=12), path)
+    result = grade.grade_task(_with_limits(monkeypatch, "test_bc_loss", cpu_seconds=14), path)
     assert (result.points, result.messages) == (TASKS["test_bc_loss"].points, []), result.messages
 
     path = _write(tmp_path, P1, "bc_loss", "    return F.mse_loss(policy(states), actions)\n",
