@@ -191,6 +191,10 @@ def test_episodes_of_one_training_are_shared_only_where_the_first_answer_is_the_
     assert fly("training-b", 0.5)[1] > 1
     assert fly("training-a", 0.5, "hard, 3 episodes, seed 1", seed=1)[1] > 1
     assert fly(None, 0.5)[1] > 1  # no training key: the training was not shared
+    as_lists = lambda states: np.full((len(states), 20), 0.5).tolist()  # noqa: E731
+    result = flights_once(as_lists, "training-a", "hard, 3 episodes, seed 0",
+                          lambda a: evaluate(a, "hard", n_episodes=3, seed=0, progress=False))
+    assert result.lengths.tolist() == first.lengths.tolist()  # not an array: flown, as the episodes take it
     monkeypatch.delenv("AUTOGRADER_TRAIN_CACHE")
     assert fly("training-a", 0.5)[1] > 1  # real grading: always afresh
 

@@ -147,20 +147,22 @@ def flights_once(actor, training: str | None, evaluation: str, fly):
     def first_answer_checked(states):
         chunks = actor(states)
         if not seen:
-            digest = hashlib.sha256(json.dumps([training, evaluation, _kit_digest()]).encode())
-            for array in (states, chunks):
-                array = np.ascontiguousarray(array)
-                digest.update(repr((array.dtype.str, array.shape)).encode() + array.tobytes())
-            seen["path"] = path = folder / f"flights-{digest.hexdigest()[:24]}.json"
-            if path.exists():
-                raise _FlownBefore(_read_result(json.loads(path.read_text())))
+            seen["path"] = None  # an answer that is not an array of floats is left to the episodes to refuse
+            if isinstance(states, np.ndarray) and isinstance(chunks, np.ndarray) and chunks.dtype.kind == "f":
+                digest = hashlib.sha256(json.dumps([training, evaluation, _kit_digest()]).encode())
+                for array in (states, chunks):
+                    array = np.ascontiguousarray(array)
+                    digest.update(repr((array.dtype.str, array.shape)).encode() + array.tobytes())
+                seen["path"] = path = folder / f"flights-{digest.hexdigest()[:24]}.json"
+                if path.exists():
+                    raise _FlownBefore(_read_result(json.loads(path.read_text())))
         return chunks
 
     try:
         result = fly(first_answer_checked)
     except _FlownBefore as flown:
         return flown.result
-    if "path" in seen:  # two graders flying the same episodes at once both write the same file, atomically
+    if seen.get("path"):  # two graders flying the same episodes at once both write the same file, atomically
         with atomic_open(seen["path"], "w") as handle:
             json.dump(_saved_result(result), handle)
     return result
