@@ -1,4 +1,4 @@
-"""The kit's files: writing them so that no reader ever sees half of one, and hashing its own source."""
+"""The kit's files: writing them so that no reader ever sees half of one, and hashing them (its own source among them)."""
 
 from __future__ import annotations
 
@@ -23,6 +23,16 @@ def atomic_open(path, mode: str = "w"):
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def files_digest(root, patterns) -> str:
+    """SHA-256 over the files under ``root`` matching ``patterns`` (glob), names and contents, in a fixed order."""
+    digest = hashlib.sha256()
+    for pattern in patterns:
+        for path in sorted(Path(root).glob(pattern)):
+            if path.is_file() and "__pycache__" not in path.parts:
+                digest.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()
 
 
 def source_digest(*names: str, salt: str = ""):

@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 from autograder.course.paths import ASSIGNMENT, NOTEBOOKS, ROOT, tool_env
-from flappy.files import atomic_open
+from flappy.files import atomic_open, files_digest
 
 
 def copy_course_files(folder: Path, root: Path = ROOT) -> None:
@@ -65,13 +65,10 @@ def _kept_course(folder: Path) -> Path | None:
     cache = os.environ.get(COURSE_CACHE_VARIABLE)
     if not cache:
         return None
-    digest = hashlib.sha256(version("nbgrader").encode())
     # The course's own files, and the kit's code that nbgrader_config.py loads into nbgrader.
-    for base, paths in ((folder, folder.rglob("*")),
-                        (ROOT, [p for pattern in ("autograder/**/*.py", "flappy/**/*.py") for p in ROOT.glob(pattern)])):
-        for path in sorted(p for p in paths if p.is_file()):
-            digest.update(path.relative_to(base).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
-    return Path(cache) / f"course-{digest.hexdigest()[:24]}"
+    salt = json.dumps([version("nbgrader"), files_digest(folder, ["**/*"]),
+                       files_digest(ROOT, ["autograder/**/*.py", "flappy/**/*.py"])])
+    return Path(cache) / f"course-{hashlib.sha256(salt.encode()).hexdigest()[:24]}"
 
 
 def _keep_course(folder: Path, kept: Path) -> None:

@@ -20,21 +20,12 @@ from pathlib import Path
 from autograder.grading import sandbox
 from autograder.course.paths import ROOT
 from autograder.course.thresholds import EVAL_SEED, TRAIN_SEED
+from flappy.files import files_digest
 
 KEY = "autograder"  # the notebook metadata key; the record is its "provenance"
 # What decides a grade besides the hand-in: the grader, the student library, the course's config and release.
 GRADER_FILES = ("autograder/**/*.py", "flappy/**/*.py", "nbgrader_config.py", "release/hw1/*.ipynb")
 TRACKED = ("autograder", "flappy", "source", "release", "nbgrader_config.py")
-
-
-def files_digest(root: Path, patterns) -> str:
-    """SHA-256 over the files under ``root`` matching ``patterns`` (glob), names and contents, in a fixed order."""
-    digest = hashlib.sha256()
-    for pattern in patterns:
-        for path in sorted(Path(root).glob(pattern)):
-            if path.is_file() and "__pycache__" not in path.parts:
-                digest.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes())
-    return digest.hexdigest()
 
 
 @functools.lru_cache(maxsize=None)

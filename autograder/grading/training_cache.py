@@ -37,7 +37,7 @@ import os
 from contextlib import contextmanager
 from pathlib import Path
 
-from flappy.files import atomic_open
+from flappy.files import atomic_open, files_digest
 
 CACHE_VARIABLE = "AUTOGRADER_TRAIN_CACHE"
 REPORT_CACHE_VARIABLE = "AUTOGRADER_REPORT_CACHE"
@@ -65,11 +65,7 @@ def _locked(path: Path):
 
 
 def _kit_digest() -> str:
-    digest = hashlib.sha256()
-    for pattern in _OUTCOME_CODE:
-        for path in sorted(_KIT.glob(pattern)):
-            digest.update(path.relative_to(_KIT).as_posix().encode() + b"\0" + path.read_bytes())
-    return digest.hexdigest()
+    return files_digest(_KIT, _OUTCOME_CODE)
 
 
 def outcome_key(notebook_text: str, task: str, config, seed: int) -> str:
