@@ -101,7 +101,7 @@ def test_a_missing_hand_in_does_not_stop_the_others(tmp_path, capsys, monkeypatc
     from autograder.grading.grade import TaskResult
 
     graded = []
-    monkeypatch.setattr(grade, "_run_checks", lambda task, path: graded.append(path) or TaskResult(
+    monkeypatch.setattr(grade, "_run_checks", lambda task, path, zygote=None: graded.append(path) or TaskResult(
         task.grade_id, task.points, task.points))
     present = SOURCE_DIR / P2
     assert main([str(tmp_path / P2), str(present), "--task", "test_fm_sample"]) != 0

@@ -167,7 +167,34 @@ def grade_task(task: Task, notebook: Path) -> TaskResult:
         return _run_checks(task, hand_in.path)
 
 
-def _run_checks(task: Task, notebook: Path) -> TaskResult:
+class _NotebookZygote:
+    """The worker zygote of one hand-in notebook's tasks (:mod:`autograder.grading.zygote`), started when a first
+    harness needs a worker, so that a notebook whose reports are all known starts none."""
+
+    def __init__(self, tasks: list[Task]):
+        self.tasks = tasks
+        self.zygote = None
+        self.tried = len(tasks) < 2 or sandbox.unsandboxed()  # one task gains nothing from a zygote
+
+    def path(self) -> str | None:
+        from autograder.grading.harness import WorkerZygote
+
+        if not self.tried:
+            self.tried = True
+            cpu_seconds = max(task.cpu_seconds for task in self.tasks)  # each worker then takes its own task's
+            wall_seconds = sum(task.harness_seconds for task in self.tasks)
+            try:
+                self.zygote = WorkerZygote(cpu_seconds, wall_seconds, GRADER_THREADS)
+            except (OSError, ValueError):
+                pass  # e.g. a socket path too long for this TMPDIR: each task starts its worker afresh
+        return self.zygote.path if self.zygote else None
+
+    def close(self) -> None:
+        if self.zygote is not None:
+            self.zygote.close()
+
+
+def _run_checks(task: Task, notebook: Path, zygote: _NotebookZygote | None = None) -> TaskResult:
     from autograder.grading.training_cache import report_once
 
     ended = []  # why the harness left no report
@@ -181,6 +208,9 @@ def _run_checks(task: Task, notebook: Path) -> TaskResult:
                 "-c", str(CHECKS_DIR / "pytest.ini"), f"--notebook={notebook}", f"--report={report}",
                 f"--worker-cpu-seconds={task.cpu_seconds}", f"--worker-wall-seconds={task.wall_seconds}",
             ]
+            forks = zygote.path() if zygote else None
+            if forks:
+                args.append(f"--worker-zygote={forks}")
             harness = run_harness(args, _grader_env(), tmp, lambda pid: _limit_the_harness(pid, harness_cpu_seconds(task)),
                                   task.harness_seconds, warm=("meta",) if task.grade_id in META_DEVICE_TASKS else ())
             if harness.status is None:
@@ -249,4 +279,8 @@ def grade_hand_in(notebook: Path, only: list[str] | None = None) -> tuple[HandIn
         if not tasks:
             raise _not_of_this_course(Path(notebook))
         require_sandbox()
-        return hand_in, {task.grade_id: _run_checks(task, hand_in.path.resolve()) for task in tasks}
+        zygote = _NotebookZygote(tasks)
+        try:
+            return hand_in, {task.grade_id: _run_checks(task, hand_in.path.resolve(), zygote) for task in tasks}
+        finally:
+            zygote.close()

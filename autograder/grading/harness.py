@@ -44,6 +44,7 @@ from autograder.course.paths import ROOT, TORCH_QUICK_IMPORT, tool_env
 
 WORKER = Path(__file__).resolve().parent / "worker.py"
 PROTOCOL = Path(__file__).resolve().parent / "protocol.py"
+ZYGOTE = Path(__file__).resolve().parent / "zygote.py"
 # Only in a grader bundle: each notebook's answer cells and the names they define, in place of source/.
 ANSWER_CELLS = Path(__file__).resolve().parent / "answer_cells.json"
 FLAPPY = ROOT / "flappy"
@@ -61,6 +62,9 @@ FROM_WORKER_MAX_MESSAGE = 64 * 1024**2
 MAX_REQUESTS_SERVED = 10_000
 MAX_BYTES_SERVED = 256 * 1024**2
 MAX_ARRAYS_PER_CALL = 8
+# How long a harness waits for the zygote to fork its worker (the zygote may still be importing torch)
+# before it starts a fresh worker instead; and for the status of a worker it killed.
+ZYGOTE_ANSWER_SECONDS = 30
 
 
 def _is_data(value) -> bool:
@@ -181,6 +185,176 @@ def course_answer_cells(notebook_name: str) -> dict[str, tuple[str, ...]]:
     return {grade_id: defined_names(source) for grade_id, source in cells}
 
 
+def _worker_env(threads: int) -> dict:
+    return {"OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads), "PYTHONWARNINGS": "ignore",
+            "MPLBACKEND": "Agg", **TORCH_QUICK_IMPORT}
+
+
+def _worker_limits(cpu_seconds: int, wall_seconds: float) -> "sandbox.Limits":
+    return sandbox.Limits(memory_bytes=WORKER_MEMORY, cpu_seconds=cpu_seconds, scratch_bytes=SCRATCH_BYTES,
+                          processes=WORKER_PROCESSES, file_bytes=64 * 1024**2, output_bytes=64 * 1024,
+                          wall_seconds=wall_seconds)
+
+
+def _started_worker(scratch: Path, sandboxed: bool, cpu_seconds: int, wall_seconds: float, threads: int):
+    """A fresh worker process: in the sandbox, or (the instructor's choice) as a plain child."""
+    argv = [sys.executable, "-I", str(WORKER), "--threads", str(threads)]
+    env = _worker_env(threads)
+    if sandboxed:
+        return sandbox.start(argv, scratch=scratch, read_only=[FLAPPY, WORKER, PROTOCOL],
+                             limits=_worker_limits(cpu_seconds, wall_seconds), env=env)
+    # The instructor's explicit choice; every result says so (sandbox.UNSANDBOXED_NOTE)
+    process = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                               cwd=scratch, env=tool_env(**env), start_new_session=True)
+    # The CPU limit is the one that decides (autograder.course.tasks), with or without the sandbox; the
+    # memory limit replaces the harness's own, which the worker inherited.
+    try:
+        resource.prlimit(process.pid, resource.RLIMIT_CPU, (cpu_seconds, cpu_seconds + 1))
+        resource.prlimit(process.pid, resource.RLIMIT_AS, (WORKER_MEMORY, WORKER_MEMORY))
+    except ProcessLookupError:
+        pass  # it ended already: load() reports how
+    return process
+
+
+class WorkerZygote:
+    """The sandboxed zygote of one hand-in notebook's workers (:mod:`autograder.grading.zygote`); close it (or ``with``).
+
+    ``path`` is its listening socket, in a folder of this process's that no sandbox sees:
+    a harness given it (``SandboxedWorker(..., zygote=path)``) gets its worker forked
+    there instead of started afresh. ``cpu_seconds`` and ``wall_seconds`` bound the zygote
+    and every worker it forks (each worker then takes its own task's, lower, CPU limit);
+    the scratch folder is one for the notebook, emptied between tasks.
+    """
+
+    def __init__(self, cpu_seconds: int, wall_seconds: float, threads: int = 1):
+        import socket
+
+        self._folder = Path(tempfile.mkdtemp(prefix="zygote-"))
+        self._scratch = self._folder / "scratch"
+        self._scratch.mkdir()
+        self.path = str(self._folder / "socket")
+        listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        try:
+            listener.bind(self.path)
+            listener.listen(4)
+            argv = [sys.executable, "-I", str(WORKER), "--threads", str(threads), "--zygote", str(listener.fileno())]
+            # pass_fds: the zygote holds the only listening end, so a harness's connection is refused once it is gone.
+            self.process = sandbox.start(argv, scratch=self._scratch, read_only=[FLAPPY, WORKER, PROTOCOL, ZYGOTE],
+                                         limits=_worker_limits(cpu_seconds, wall_seconds), env=_worker_env(threads),
+                                         pass_fds=[listener.fileno()])
+        except BaseException:
+            shutil.rmtree(self._folder, ignore_errors=True)
+            raise
+        finally:
+            listener.close()
+
+    def close(self) -> None:
+        if self._folder is None:
+            return
+        self.process.kill()
+        self.process.wait()
+        shutil.rmtree(self._folder, ignore_errors=True)
+        self._folder = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class ForkedWorker:
+    """A task's worker forked by a :class:`WorkerZygote`, with what :class:`SandboxedWorker` uses of a ``Popen``.
+
+    Made in two steps, so that the zygote forks while the harness starts up: the order is
+    sent now, and :meth:`forked` waits for the worker. The harness keeps the wall limit
+    itself (a thread kills the worker at ``wall_seconds``); the CPU limit is the worker's
+    own, and its exit status comes from the zygote. Both steps raise ``OSError`` where the
+    zygote cannot be reached or does not fork within :data:`ZYGOTE_ANSWER_SECONDS`.
+    """
+
+    output_exceeded = False  # the worker's output goes nowhere: the zygote's sandbox bounds it
+
+    def __init__(self, path: str, cpu_seconds: int, wall_seconds: float):
+        import socket
+
+        self.returncode = self.pid = self.stdin = self.stdout = None
+        self.timed_out = False
+        self._wall_seconds = wall_seconds
+        self._control = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        self._stream, theirs = socket.socketpair()
+        try:
+            self._control.settimeout(ZYGOTE_ANSWER_SECONDS)
+            self._control.connect(path)
+            order = {"cpu_seconds": cpu_seconds, "memory_bytes": WORKER_MEMORY}
+            socket.send_fds(self._control, [json.dumps(order).encode() + b"\n"], [theirs.fileno()])
+        except BaseException:
+            self.abandon()
+            raise
+        finally:
+            theirs.close()
+
+    def forked(self) -> None:
+        """Wait for the zygote's word that the worker runs; then the streams and the wall limit are on."""
+        import threading
+
+        try:
+            self._replies = self._control.makefile("rb")
+            started = json.loads(self._replies.readline(4096) or b"null")
+            if not isinstance(started, dict) or not isinstance(started.get("pid"), int):
+                raise OSError("the zygote did not fork a worker")
+        except (OSError, ValueError) as error:
+            self.abandon()
+            raise OSError(f"no worker from the zygote: {error}") from None
+        self.pid = started["pid"]
+        self._control.settimeout(None)
+        self._ended = threading.Event()
+        self.stdin, self.stdout = self._stream.makefile("wb"), self._stream.makefile("rb")
+        threading.Thread(target=self._read_the_status, daemon=True).start()
+        threading.Thread(target=self._watch_clock, daemon=True).start()
+
+    def abandon(self) -> None:
+        """Close this end without a worker (the zygote kills a child whose harness went away)."""
+        for end in (self._stream, self._control):
+            end.close()
+
+    def _read_the_status(self) -> None:
+        try:
+            ended = json.loads(self._replies.readline(4096) or b"null")
+            status = ended.get("status") if isinstance(ended, dict) else None
+        except (OSError, ValueError):
+            status = None
+        # No status: the zygote died or was stopped, and the worker with it or not; either way it is lost.
+        self.returncode = status if isinstance(status, int) else -signal.SIGKILL
+        self._ended.set()
+        for end in (self._replies, self._control, self._stream):
+            end.close()
+
+    def _watch_clock(self) -> None:
+        if not self._ended.wait(self._wall_seconds):
+            self.timed_out = True
+            self.kill()
+
+    def poll(self):
+        return self.returncode
+
+    def wait(self, timeout: float | None = None):
+        """The exit status; where the zygote says nothing within ``timeout`` (or :data:`ZYGOTE_ANSWER_SECONDS`), lost."""
+        if not self._ended.wait(ZYGOTE_ANSWER_SECONDS if timeout is None else timeout):
+            if timeout is not None:
+                raise subprocess.TimeoutExpired("worker", timeout)
+            self._control.shutdown(2)  # the status reader ends, saying the worker was lost
+            self._ended.wait(5)
+        return self.returncode
+
+    def kill(self) -> None:
+        for end, how in ((self._control, None), (self._stream, 2)):
+            try:
+                end.sendall(b"kill\n") if how is None else end.shutdown(how)  # reads here end now, whatever it does
+            except OSError:
+                pass
+
+
 class SandboxedWorker:
     """A worker process for one notebook; after :meth:`load`, ``defs`` are its definitions. Close it (or ``with``).
 
@@ -188,37 +362,36 @@ class SandboxedWorker:
     torch) runs while the harness's does.
     """
 
-    def __init__(self, cpu_seconds: int, wall_seconds: float, threads: int = 1):
+    def __init__(self, cpu_seconds: int, wall_seconds: float, threads: int = 1, zygote: str | None = None):
         self.cpu_seconds, self.wall_seconds = cpu_seconds, wall_seconds
         self.endpoint = self.defs = None
         self.requests_served = self.bytes_served = 0
         self._scratch = Path(tempfile.mkdtemp(prefix="worker-"))
-        argv = [sys.executable, "-I", str(WORKER), "--threads", str(threads)]
-        env = {"OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads), "PYTHONWARNINGS": "ignore",
-               "MPLBACKEND": "Agg", **TORCH_QUICK_IMPORT}
         self.sandboxed = not sandbox.unsandboxed()
-        if self.sandboxed:
-            limits = sandbox.Limits(memory_bytes=WORKER_MEMORY, cpu_seconds=cpu_seconds, scratch_bytes=SCRATCH_BYTES,
-                                    processes=WORKER_PROCESSES, file_bytes=64 * 1024**2, output_bytes=64 * 1024,
-                                    wall_seconds=wall_seconds)
-            self.process = sandbox.start(argv, scratch=self._scratch, read_only=[FLAPPY, WORKER, PROTOCOL],
-                                         limits=limits, env=env)
-        else:  # the instructor's explicit choice; every result says so (sandbox.UNSANDBOXED_NOTE)
-            self.process = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                            stderr=subprocess.DEVNULL, cwd=self._scratch, env=tool_env(**env),
-                                            start_new_session=True)
-            # The CPU limit is the one that decides (autograder.course.tasks), with or without the sandbox; the
-            # memory limit replaces the harness's own, which the worker inherited.
+        self.process = None
+        self._threads = threads
+        if zygote and self.sandboxed:
             try:
-                resource.prlimit(self.process.pid, resource.RLIMIT_CPU, (cpu_seconds, cpu_seconds + 1))
-                resource.prlimit(self.process.pid, resource.RLIMIT_AS, (WORKER_MEMORY, WORKER_MEMORY))
-            except ProcessLookupError:
-                pass  # it ended already: load() reports how
+                self.process = ForkedWorker(zygote, cpu_seconds, wall_seconds)
+            except OSError:
+                pass  # the zygote is gone (a student's code may have killed it): a fresh worker
+        if self.process is None:
+            self.process = _started_worker(self._scratch, self.sandboxed, cpu_seconds, wall_seconds, threads)
+
+    def _forked_or_fresh(self) -> None:
+        """A forked worker once the zygote has forked it; a fresh one where the zygote is gone or silent."""
+        if isinstance(self.process, ForkedWorker) and self.process.pid is None:
+            try:
+                self.process.forked()
+            except OSError:
+                self.process = _started_worker(self._scratch, self.sandboxed, self.cpu_seconds, self.wall_seconds,
+                                               self._threads)
 
     def load(self, notebook: Path) -> "SandboxedWorker":
         """Send the notebook's text; the worker runs its answer cells, as the kernel runs them."""
         from autograder.grading.protocol import Endpoint
 
+        self._forked_or_fresh()
         self.endpoint = Endpoint(self.process.stdout, self.process.stdin, self._serve, explain=self._why_it_ended,
                                  max_message=FROM_WORKER_MAX_MESSAGE)
         name = Path(notebook).name
@@ -293,9 +466,11 @@ class SandboxedWorker:
         """End the worker at once: it holds nothing worth a graceful exit, and its teardown costs a second."""
         if self._scratch is None:
             return  # closed already
-        if self.process.poll() is None:
+        if isinstance(self.process, ForkedWorker) and self.process.pid is None:
+            self.process.abandon()  # never loaded
+        elif self.process.poll() is None:
             if self.sandboxed:
-                self.process.kill()  # the whole sandbox
+                self.process.kill()  # the whole sandbox, or the forked worker and all it started
             else:
                 try:
                     os.killpg(self.process.pid, 9)
@@ -303,10 +478,12 @@ class SandboxedWorker:
                     pass
         for pipe in (self.process.stdin, self.process.stdout):
             try:
-                pipe.close()
+                if pipe is not None:
+                    pipe.close()
             except OSError:
                 pass
-        self.process.wait()
+        if self.process.pid is not None:
+            self.process.wait()
         shutil.rmtree(self._scratch, ignore_errors=True)
         self._scratch = None
 

@@ -25,6 +25,7 @@ def pytest_addoption(parser):
                      help="CPU time the sandboxed worker that runs the student's code may use")
     parser.addoption("--worker-wall-seconds", type=int, default=360,
                      help="wall-clock backstop of that worker, for code that sleeps or blocks")
+    parser.addoption("--worker-zygote", help="the listening socket of the notebook's worker zygote, if any")
 
 
 def pytest_configure(config):
@@ -34,7 +35,8 @@ def pytest_configure(config):
         from autograder.course.thresholds import GRADER_THREADS
 
         config.stash[_WORKER] = SandboxedWorker(config.getoption("--worker-cpu-seconds"),
-                                                   config.getoption("--worker-wall-seconds"), GRADER_THREADS)
+                                                   config.getoption("--worker-wall-seconds"), GRADER_THREADS,
+                                                   zygote=config.getoption("--worker-zygote"))
     import torch
 
     from autograder.course.thresholds import GRADER_THREADS

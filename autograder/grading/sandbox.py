@@ -301,14 +301,14 @@ class SandboxProcess(subprocess.Popen):
     ``with`` block. ``output_exceeded`` is True when it was killed for printing too much.
     """
 
-    def __init__(self, command: list[str], env: dict[str, str], limits: Limits):
+    def __init__(self, command: list[str], env: dict[str, str], limits: Limits, pass_fds: Sequence[int] = ()):
         self.limits = limits
         self.timed_out = False
         self.output_exceeded = False
         self._stderr_buffer = bytearray()
         self._started = time.monotonic()
         super().__init__(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         env=env, cwd="/", close_fds=True, start_new_session=True)
+                         env=env, cwd="/", close_fds=True, pass_fds=tuple(pass_fds), start_new_session=True)
         stderr, self.stderr = self.stderr, None
         self._stderr_reader = threading.Thread(target=self._read_stderr, args=(stderr,), daemon=True)
         self._stderr_reader.start()
@@ -396,7 +396,7 @@ def check_available() -> None:
 
 def start(argv: Sequence[str | os.PathLike], *, scratch: Path, read_only: Sequence[Path] = (),
           pythonpath: Sequence[Path] = (), limits: Limits = Limits(),
-          env: Mapping[str, str] | None = None) -> SandboxProcess:
+          env: Mapping[str, str] | None = None, pass_fds: Sequence[int] = ()) -> SandboxProcess:
     """Start ``argv`` in the sandbox and return it with pipes on its stdin and stdout.
 
     scratch: an existing folder, the only writable one, also the working directory, HOME
@@ -404,6 +404,8 @@ def start(argv: Sequence[str | os.PathLike], *, scratch: Path, read_only: Sequen
     read_only: files or folders shown read-only at their own paths (e.g. the notebook).
     pythonpath: folders shown read-only and put on PYTHONPATH.
     env: extra environment variables; the caller's own environment is not passed on.
+    pass_fds: further file descriptors of the caller's that the command keeps, at the same
+        numbers (a listening socket, say); every other one is closed.
 
     The interpreter (``sys.executable``), its virtualenv and ``/usr`` are always visible,
     read-only, at their own paths, so ``[sys.executable, "-m", module]`` works. The caller
@@ -414,7 +416,7 @@ def start(argv: Sequence[str | os.PathLike], *, scratch: Path, read_only: Sequen
     """
     scratch, paths, _ = _checked(argv, scratch, [*read_only, *pythonpath], (), limits)
     check_available()
-    return _launch(argv, scratch, paths, [Path(p).absolute() for p in pythonpath], limits, env)
+    return _launch(argv, scratch, paths, [Path(p).absolute() for p in pythonpath], limits, env, pass_fds)
 
 
 def _overlap(one: Path, other: Path) -> bool:
@@ -503,12 +505,13 @@ def _on_launcher(function, *args):
     return _launcher.submit(function, *args).result()
 
 
-def _launch(argv, scratch: Path, paths: list[Path], pythonpath: list[Path], limits: Limits, env) -> SandboxProcess:
+def _launch(argv, scratch: Path, paths: list[Path], pythonpath: list[Path], limits: Limits, env,
+            pass_fds: Sequence[int] = ()) -> SandboxProcess:
     command = _command(argv, scratch, paths, limits)
     if os.geteuid() == 0:
         os.chown(scratch, UID, GID)
         os.chmod(scratch, 0o700)
-    return _on_launcher(SandboxProcess, command, _environment(scratch, pythonpath, env), limits)
+    return _on_launcher(SandboxProcess, command, _environment(scratch, pythonpath, env), limits, pass_fds)
 
 
 def run(argv: Sequence[str | os.PathLike], *, scratch: Path, read_only: Sequence[Path] = (),

@@ -1,6 +1,7 @@
 """The sandboxed worker: the one process where a student's code runs while it is graded.
 
-Started by :mod:`autograder.grading.harness` inside :mod:`autograder.grading.sandbox`, it reads
+Started by :mod:`autograder.grading.harness` inside :mod:`autograder.grading.sandbox` (or forked
+there, ready, by the notebook's zygote: :mod:`autograder.grading.zygote`), it reads
 requests on its stdin and answers on its stdout in the wire format of
 :mod:`autograder.grading.protocol`, and does what the harness asks: load the notebook's
 answer cells (sent as text), hand out its definitions as numbered objects, get their
@@ -126,30 +127,48 @@ def _name(value) -> str:
     return value
 
 
+def _prepare(threads: int) -> None:
+    """What every task's worker needs before the first request, done before any student code runs."""
+    import torch
+
+    torch.set_num_threads(threads)
+    # What a first check would otherwise wait for (autograd's engine, the loader), done now. Not the
+    # meta device's first operation: it costs 1.5 to 2 s of CPU, and only two of P2's checks use it.
+    probe = torch.zeros(1, requires_grad=True)
+    (probe * 2).sum().backward()
+    import autograder.grading.protocol  # noqa: F401
+    import flappy.notebook_loader  # noqa: F401
+
+
+def _serve_the_harness() -> int:
+    """Answer the harness on stdin and stdout until it closes the pipe: grading is over."""
+    from autograder.grading.protocol import Endpoint
+
+    reader, writer = _take_the_streams()
+    worker = Worker(Path.cwd())
+    endpoint = Endpoint(reader, writer, worker.serve, student_side=True)
+    worker.endpoint = endpoint
+    return endpoint.serve_forever()
+
+
 def main(argv=None) -> int:
     import argparse
 
     parser = argparse.ArgumentParser(prog="autograder.grading.worker")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--zygote", type=int, metavar="FD",
+                        help="serve as the zygote of a notebook's workers, on the listening socket FD")
     args = parser.parse_args(argv)
-    reader, writer = _take_the_streams()
-    import torch
+    if args.zygote is not None:
+        from autograder.grading.zygote import serve_as_zygote
 
-    from autograder.grading.protocol import Endpoint
-
-    torch.set_num_threads(args.threads)
+        return serve_as_zygote(args.zygote, lambda: _prepare(args.threads), _serve_the_harness)
     # Chosen (and cached) now, while the scratch folder is empty: torch asks for it lazily,
     # and a student's disk filler must not make the student's own correct code fail.
     tempfile.gettempdir()
-    # What a first check would otherwise wait for (autograd's engine, the loader), done now. Not the
-    # meta device's first operation: it costs 1.5 to 2 s of CPU, and only two of P2's checks use it.
-    probe = torch.zeros(1, requires_grad=True)
-    (probe * 2).sum().backward()
-    import flappy.notebook_loader  # noqa: F401
-    worker = Worker(Path.cwd())
-    endpoint = Endpoint(reader, writer, worker.serve, student_side=True)
-    worker.endpoint = endpoint
-    return endpoint.serve_forever()  # until the harness closes the pipe: grading is over
+    _prepare(args.threads)
+    return _serve_the_harness()
+
 
 if __name__ == "__main__":
     raise SystemExit(main())
