@@ -10,7 +10,6 @@ import json
 from pathlib import Path
 
 import pytest
-import torch
 
 from autograder.course.bugs import ALL
 from autograder.grading import sandbox
@@ -18,11 +17,21 @@ from autograder.grading.harness import ForkedWorker, SandboxedWorker, WorkerZygo
 from autograder.grading.protocol import ProtocolError
 
 PROBE = r'''
-import os as _os, resource as _resource, signal as _signal, subprocess as _subprocess, time as _time
-import torch as _torch
+import ctypes as _ctypes, os as _os, platform as _platform, resource as _resource, signal as _signal
+import subprocess as _subprocess, sys as _sys, time as _time
 import flappy as _flappy
 
-_FIRST_DRAW = float(_torch.rand(1))
+# Runs on in a thread after its first thread ended, which makes the process read as a zombie.
+_UNDEAD = f"""
+import ctypes, threading, time
+def mark():
+    while True:
+        open("still-here", "w").close()
+        time.sleep(0.02)
+threading.Thread(target=mark).start()
+time.sleep(0.2)
+ctypes.CDLL(None).syscall({93 if _platform.machine() == "aarch64" else 60}, 0)  # SYS_exit: this thread only
+"""
 
 
 def _processes():
@@ -39,7 +48,18 @@ def probe(action):
     if action == "leave":  # what a task could leave behind for the next one
         open("left-behind.txt", "w").write("from the last task")
         _subprocess.Popen(["sleep", "1000"])
+        undead = _subprocess.Popen([_sys.executable, "-I", "-c", _UNDEAD])
         _flappy.LEFT_BEHIND = True
+        if _ctypes.CDLL(None).shmget(0, 4096, 0o1600) < 0:  # IPC_PRIVATE, IPC_CREAT | 0600
+            raise OSError("no shared memory")
+        for _ in range(500):
+            state = open(f"/proc/{undead.pid}/stat").read()
+            if _os.path.exists("still-here") and state[state.rindex(")") + 2] == "Z":
+                return None
+            _time.sleep(0.02)
+        raise RuntimeError("the undead process did not come to read as a zombie")
+    if action == "stop the zygote":
+        _os.kill(_os.getppid(), _signal.SIGSTOP)
         return None
     if action == "kill the zygote":
         _os.kill(_os.getppid(), _signal.SIGKILL)
@@ -49,14 +69,16 @@ def probe(action):
             pass
     if action == "sleep":
         _time.sleep(1000)
+    _time.sleep(0.2)  # time enough for anything left over to show itself
     try:
         _os.listdir(f"/proc/{_os.getppid()}/fd")
         zygote_fds = "listed"
     except OSError as error:
         zygote_fds = type(error).__name__
     return {"pid": _os.getpid(), "files": sorted(_os.listdir(".")), "left": hasattr(_flappy, "LEFT_BEHIND"),
-            "sleeping": _processes().count("sleep"), "first_draw": _FIRST_DRAW, "zygote_fds": zygote_fds,
-            "cpu_limit": _resource.getrlimit(_resource.RLIMIT_CPU)[0]}
+            "processes": _processes(), "zygote_fds": zygote_fds, "shared_memory": open("/proc/sysvipc/shm").read().splitlines()[1:],
+            "cpu_limit": _resource.getrlimit(_resource.RLIMIT_CPU)[0], "tmp": __import__("tempfile").gettempdir(),
+            "cwd": _os.getcwd()}
 '''
 
 
@@ -74,12 +96,12 @@ pytestmark = pytest.mark.skipif(sandbox.unsandboxed(), reason="the zygote lives 
 
 
 def _worker(zygote: WorkerZygote | None, hand_in: Path, cpu_seconds: int = 60, wall_seconds: float = 120):
-    torch.manual_seed(0)  # the harness's random state travels with each request: the same one for each load
-    return SandboxedWorker(cpu_seconds, wall_seconds, zygote=zygote and zygote.path).load(hand_in)
+    return SandboxedWorker(cpu_seconds, wall_seconds, zygote=zygote and zygote.path,
+                           zygote_group=zygote and zygote.group).load(hand_in)
 
 
 def test_each_task_gets_a_fresh_worker_forked_with_nothing_of_the_last_one(hand_in):
-    with WorkerZygote(60, 600) as zygote:
+    with WorkerZygote(120, 600) as zygote:
         first = _worker(zygote, hand_in)
         assert isinstance(first.process, ForkedWorker)
         seen_first = first.defs.probe("look")
@@ -89,29 +111,36 @@ def test_each_task_gets_a_fresh_worker_forked_with_nothing_of_the_last_one(hand_
         seen = second.defs.probe("look")
         second.close()
     assert isinstance(second.process, ForkedWorker) and seen["pid"] != seen_first["pid"]
-    assert seen["files"] == [] and not seen["left"] and seen["sleeping"] == 0, seen
-    assert seen["cpu_limit"] == 17 and seen_first["cpu_limit"] == 60
+    # No file, process (the one whose first thread ended among them), module state or shared memory of the last task
+    assert seen["files"] == [] and not seen["left"] and seen["shared_memory"] == [], seen
+    assert seen["processes"] == seen_first["processes"] and "sleep" not in seen["processes"], seen
+    # Each its own task's CPU limit, less the zygote's start-up, which a fresh worker spends from its limit
+    assert seen_first["cpu_limit"] - seen["cpu_limit"] == 60 - 17 and seen["cpu_limit"] <= 17
     assert seen["zygote_fds"] == "PermissionError", seen  # the zygote is not dumpable
-    with _worker(None, hand_in) as fresh:  # and a worker started afresh draws the same first number
-        assert fresh.defs.probe("look")["first_draw"] == seen["first_draw"] == seen_first["first_draw"]
+    with _worker(None, hand_in) as fresh:  # where a fresh worker works: its scratch folder, its temporary files
+        started = fresh.defs.probe("look")
+    assert started["files"] == seen["files"] and started["tmp"] == started["cwd"] and seen["tmp"] == seen["cwd"]
 
 
-def test_a_killed_zygote_costs_only_a_fresh_start_and_the_limits_are_each_tasks_own(hand_in):
-    with WorkerZygote(60, 600) as zygote:
-        killer = _worker(zygote, hand_in)
-        try:
-            killer.defs.probe("kill the zygote")  # the sandbox ends with it, and this worker too, soon or at once
-        except ProtocolError:
-            pass
-        killer.close()
-        after = _worker(zygote, hand_in)
-        assert isinstance(after.process, sandbox.SandboxProcess)  # started afresh, and it works
-        assert after.defs.probe("look")["files"] == []
-        after.close()
+def test_a_killed_or_stopped_zygote_costs_only_a_fresh_start(hand_in):
+    for action in ("kill the zygote", "stop the zygote"):
+        with WorkerZygote(120, 600) as zygote:
+            attacker = _worker(zygote, hand_in)
+            try:
+                attacker.defs.probe(action)  # a killed zygote's sandbox ends, and this worker with it
+            except ProtocolError:
+                pass
+            attacker.close()  # a stopped one's sandbox is killed when it does not answer
+            after = _worker(zygote, hand_in)
+            assert isinstance(after.process, sandbox.SandboxProcess), action  # started afresh, and it works
+            assert after.defs.probe("look")["files"] == []
+            after.close()
 
-    with WorkerZygote(60, 600) as zygote:
-        spinner = _worker(zygote, hand_in, cpu_seconds=2)
-        with pytest.raises(ProtocolError, match="more than the grader's 2 s of CPU time"):
+
+def test_a_forked_workers_cpu_and_wall_limits_end_it_with_the_usual_messages(hand_in):
+    with WorkerZygote(120, 600) as zygote:
+        spinner = _worker(zygote, hand_in, cpu_seconds=4)
+        with pytest.raises(ProtocolError, match="more than the grader's 4 s of CPU time"):
             spinner.defs.probe("spin")
         spinner.close()
         sleeper = _worker(zygote, hand_in, wall_seconds=5)
@@ -119,5 +148,5 @@ def test_a_killed_zygote_costs_only_a_fresh_start_and_the_limits_are_each_tasks_
             sleeper.defs.probe("sleep")
         sleeper.close()
         last = _worker(zygote, hand_in)
-        assert isinstance(last.process, ForkedWorker) and last.defs.probe("look")["sleeping"] == 0
+        assert isinstance(last.process, ForkedWorker) and "sleep" not in last.defs.probe("look")["processes"]
         last.close()

@@ -45,6 +45,7 @@ HARNESS_CPU_STATUSES = (-signal.SIGXCPU, -signal.SIGKILL)
 # The tasks whose checks send tensors of the meta device (a student's code must follow its input's
 # device): their harness server warms that device once (harness_server.WARM_UPS).
 META_DEVICE_TASKS = frozenset({"test_fm_interpolate", "test_fm_sample"})
+ZYGOTE_MARGIN_SECONDS = 60  # of CPU and, per task, of wall time, for a notebook's worker zygote beside its tasks'
 
 
 class HandInError(ValueError):
@@ -176,18 +177,22 @@ class _NotebookZygote:
         self.zygote = None
         self.tried = len(tasks) < 2 or sandbox.unsandboxed()  # one task gains nothing from a zygote
 
-    def path(self) -> str | None:
+    def arguments(self) -> list[str]:
+        """The harness's arguments that name the zygote; none where there is none, or it has ended."""
         from autograder.grading.harness import WorkerZygote
 
         if not self.tried:
             self.tried = True
-            cpu_seconds = max(task.cpu_seconds for task in self.tasks)  # each worker then takes its own task's
-            wall_seconds = sum(task.harness_seconds for task in self.tasks)
+            # Each worker takes its own task's CPU limit, below this; the margins are the zygote's own use.
+            cpu_seconds = max(task.cpu_seconds for task in self.tasks) + ZYGOTE_MARGIN_SECONDS
+            wall_seconds = sum(task.harness_seconds + ZYGOTE_MARGIN_SECONDS for task in self.tasks)
             try:
                 self.zygote = WorkerZygote(cpu_seconds, wall_seconds, GRADER_THREADS)
             except (OSError, ValueError):
                 pass  # e.g. a socket path too long for this TMPDIR: each task starts its worker afresh
-        return self.zygote.path if self.zygote else None
+        if self.zygote is None or self.zygote.process.poll() is not None:
+            return []
+        return [f"--worker-zygote={self.zygote.path}", f"--worker-zygote-group={self.zygote.group}"]
 
     def close(self) -> None:
         if self.zygote is not None:
@@ -208,9 +213,8 @@ def _run_checks(task: Task, notebook: Path, zygote: _NotebookZygote | None = Non
                 "-c", str(CHECKS_DIR / "pytest.ini"), f"--notebook={notebook}", f"--report={report}",
                 f"--worker-cpu-seconds={task.cpu_seconds}", f"--worker-wall-seconds={task.wall_seconds}",
             ]
-            forks = zygote.path() if zygote else None
-            if forks:
-                args.append(f"--worker-zygote={forks}")
+            if zygote:
+                args += zygote.arguments()
             harness = run_harness(args, _grader_env(), tmp, lambda pid: _limit_the_harness(pid, harness_cpu_seconds(task)),
                                   task.harness_seconds, warm=("meta",) if task.grade_id in META_DEVICE_TASKS else ())
             if harness.status is None:

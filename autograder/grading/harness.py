@@ -65,6 +65,9 @@ MAX_ARRAYS_PER_CALL = 8
 # How long a harness waits for the zygote to fork its worker (the zygote may still be importing torch)
 # before it starts a fresh worker instead; and for the status of a worker it killed.
 ZYGOTE_ANSWER_SECONDS = 30
+# How long a zygote has to report a worker it was told to kill; past it the harness kills the zygote's whole
+# sandbox (a student's code may have stopped the zygote), and the notebook's later tasks start fresh workers.
+ZYGOTE_KILL_SECONDS = 5
 
 
 def _is_data(value) -> bool:
@@ -219,11 +222,13 @@ def _started_worker(scratch: Path, sandboxed: bool, cpu_seconds: int, wall_secon
 class WorkerZygote:
     """The sandboxed zygote of one hand-in notebook's workers (:mod:`autograder.grading.zygote`); close it (or ``with``).
 
-    ``path`` is its listening socket, in a folder of this process's that no sandbox sees:
-    a harness given it (``SandboxedWorker(..., zygote=path)``) gets its worker forked
-    there instead of started afresh. ``cpu_seconds`` and ``wall_seconds`` bound the zygote
-    and every worker it forks (each worker then takes its own task's, lower, CPU limit);
-    the scratch folder is one for the notebook, emptied between tasks.
+    ``path`` is its listening socket, in a folder of this process's that no sandbox sees,
+    and ``group`` its sandbox's process group: a harness given both
+    (``SandboxedWorker(..., zygote=path, zygote_group=group)``) gets its worker forked
+    there instead of started afresh, and kills the group where the zygote stops
+    answering. ``cpu_seconds`` and ``wall_seconds`` bound the zygote and every worker it
+    forks (each worker then takes its own task's, lower, CPU limit); the scratch folder is
+    one for the notebook, emptied between tasks.
     """
 
     def __init__(self, cpu_seconds: int, wall_seconds: float, threads: int = 1):
@@ -237,11 +242,16 @@ class WorkerZygote:
         try:
             listener.bind(self.path)
             listener.listen(4)
-            argv = [sys.executable, "-I", str(WORKER), "--threads", str(threads), "--zygote", str(listener.fileno())]
-            # pass_fds: the zygote holds the only listening end, so a harness's connection is refused once it is gone.
+            backstop = math.ceil(wall_seconds + sandbox.BACKSTOP_SECONDS)
+            argv = [sys.executable, "-I", str(WORKER), "--threads", str(threads), "--zygote", str(listener.fileno()),
+                    "--backstop", str(backstop)]
+            # With this end closed below, only the sandbox holds the listening socket (the zygote, and the bwrap
+            # processes above it, which no student code may trace): once it is gone a harness's connection is
+            # refused. No `timeout` above the zygote: it would hold the socket too, and be traceable.
             self.process = sandbox.start(argv, scratch=self._scratch, read_only=[FLAPPY, WORKER, PROTOCOL, ZYGOTE],
                                          limits=_worker_limits(cpu_seconds, wall_seconds), env=_worker_env(threads),
-                                         pass_fds=[listener.fileno()])
+                                         pass_fds=[listener.fileno()], backstop=False)
+            self.group = self.process.pid  # bwrap leads the sandbox's process group
         except BaseException:
             shutil.rmtree(self._folder, ignore_errors=True)
             raise
@@ -251,8 +261,8 @@ class WorkerZygote:
     def close(self) -> None:
         if self._folder is None:
             return
-        self.process.kill()
-        self.process.wait()
+        with self.process:  # kills the whole sandbox, closes its pipes and reaps it
+            pass
         shutil.rmtree(self._folder, ignore_errors=True)
         self._folder = None
 
@@ -275,12 +285,14 @@ class ForkedWorker:
 
     output_exceeded = False  # the worker's output goes nowhere: the zygote's sandbox bounds it
 
-    def __init__(self, path: str, cpu_seconds: int, wall_seconds: float):
+    def __init__(self, path: str, group: int, cpu_seconds: int, wall_seconds: float):
         import socket
+        import threading
 
-        self.returncode = self.pid = self.stdin = self.stdout = None
+        self.returncode = self.pid = self.stdin = self.stdout = self._replies = None
         self.timed_out = False
-        self._wall_seconds = wall_seconds
+        self._group, self._wall_seconds = group, wall_seconds
+        self._ended = threading.Event()
         self._control = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         self._stream, theirs = socket.socketpair()
         try:
@@ -305,18 +317,25 @@ class ForkedWorker:
                 raise OSError("the zygote did not fork a worker")
         except (OSError, ValueError) as error:
             self.abandon()
+            self._kill_the_zygote()  # silent or gone: the notebook's later tasks need not wait for it too
             raise OSError(f"no worker from the zygote: {error}") from None
         self.pid = started["pid"]
         self._control.settimeout(None)
-        self._ended = threading.Event()
         self.stdin, self.stdout = self._stream.makefile("wb"), self._stream.makefile("rb")
         threading.Thread(target=self._read_the_status, daemon=True).start()
         threading.Thread(target=self._watch_clock, daemon=True).start()
 
     def abandon(self) -> None:
         """Close this end without a worker (the zygote kills a child whose harness went away)."""
-        for end in (self._stream, self._control):
-            end.close()
+        for end in (self._replies, self._stream, self._control):
+            if end is not None:
+                end.close()
+
+    def _kill_the_zygote(self) -> None:
+        try:
+            os.killpg(self._group, signal.SIGKILL)
+        except OSError:
+            pass  # ended already
 
     def _read_the_status(self) -> None:
         try:
@@ -343,16 +362,29 @@ class ForkedWorker:
         if not self._ended.wait(ZYGOTE_ANSWER_SECONDS if timeout is None else timeout):
             if timeout is not None:
                 raise subprocess.TimeoutExpired("worker", timeout)
-            self._control.shutdown(2)  # the status reader ends, saying the worker was lost
+            self._kill_the_zygote()  # the status reader then ends, saying the worker was lost
             self._ended.wait(5)
         return self.returncode
 
     def kill(self) -> None:
-        for end, how in ((self._control, None), (self._stream, 2)):
-            try:
-                end.sendall(b"kill\n") if how is None else end.shutdown(how)  # reads here end now, whatever it does
-            except OSError:
-                pass
+        """Tell the zygote to kill the worker; kill the zygote's sandbox where it has not within ZYGOTE_KILL_SECONDS."""
+        import socket
+        import threading
+
+        try:
+            self._control.sendall(b"kill\n")
+        except OSError:
+            pass
+        try:
+            self._stream.shutdown(socket.SHUT_RDWR)  # the harness's reads end now, whatever the zygote does
+        except OSError:
+            pass
+
+        def unless_it_answers():
+            if not self._ended.wait(ZYGOTE_KILL_SECONDS):
+                self._kill_the_zygote()
+
+        threading.Thread(target=unless_it_answers, daemon=True).start()
 
 
 class SandboxedWorker:
@@ -362,7 +394,8 @@ class SandboxedWorker:
     torch) runs while the harness's does.
     """
 
-    def __init__(self, cpu_seconds: int, wall_seconds: float, threads: int = 1, zygote: str | None = None):
+    def __init__(self, cpu_seconds: int, wall_seconds: float, threads: int = 1, zygote: str | None = None,
+                 zygote_group: int | None = None):
         self.cpu_seconds, self.wall_seconds = cpu_seconds, wall_seconds
         self.endpoint = self.defs = None
         self.requests_served = self.bytes_served = 0
@@ -370,9 +403,9 @@ class SandboxedWorker:
         self.sandboxed = not sandbox.unsandboxed()
         self.process = None
         self._threads = threads
-        if zygote and self.sandboxed:
+        if zygote and zygote_group and self.sandboxed:
             try:
-                self.process = ForkedWorker(zygote, cpu_seconds, wall_seconds)
+                self.process = ForkedWorker(zygote, zygote_group, cpu_seconds, wall_seconds)
             except OSError:
                 pass  # the zygote is gone (a student's code may have killed it): a fresh worker
         if self.process is None:

@@ -26,6 +26,7 @@ def pytest_addoption(parser):
     parser.addoption("--worker-wall-seconds", type=int, default=360,
                      help="wall-clock backstop of that worker, for code that sleeps or blocks")
     parser.addoption("--worker-zygote", help="the listening socket of the notebook's worker zygote, if any")
+    parser.addoption("--worker-zygote-group", type=int, help="the process group of that zygote's sandbox")
 
 
 def pytest_configure(config):
@@ -36,7 +37,8 @@ def pytest_configure(config):
 
         config.stash[_WORKER] = SandboxedWorker(config.getoption("--worker-cpu-seconds"),
                                                    config.getoption("--worker-wall-seconds"), GRADER_THREADS,
-                                                   zygote=config.getoption("--worker-zygote"))
+                                                   zygote=config.getoption("--worker-zygote"),
+                                                   zygote_group=config.getoption("--worker-zygote-group"))
     import torch
 
     from autograder.course.thresholds import GRADER_THREADS

@@ -205,7 +205,8 @@ def _readable_by_sandbox(path: Path) -> None:
         )
 
 
-def _command(argv, scratch: Path, read_only: Sequence[Path], limits: Limits, writable: Sequence[Path] = ()) -> list[str]:
+def _command(argv, scratch: Path, read_only: Sequence[Path], limits: Limits, writable: Sequence[Path] = (),
+             backstop: bool = True) -> list[str]:
     root = os.geteuid() == 0
     bwrap = _tool("bwrap")
     # No --new-session: Popen's start_new_session already leaves the caller's terminal
@@ -266,8 +267,9 @@ def _command(argv, scratch: Path, read_only: Sequence[Path], limits: Limits, wri
     # parent kills at wall_seconds; `timeout` is the backstop for a parent that died first
     # (when the command ends, the rest of the sandbox goes with it).
     cmd += [_tool("prlimit"), f"--as={limits.memory_bytes}", f"--cpu={limits.cpu_seconds}:{limits.cpu_seconds + 1}",
-            f"--nproc={limits.processes}", f"--fsize={limits.file_bytes}", "--core=0", "--",
-            _tool("timeout"), "--signal=KILL", f"{limits.wall_seconds + BACKSTOP_SECONDS:.3f}"]
+            f"--nproc={limits.processes}", f"--fsize={limits.file_bytes}", "--core=0", "--"]
+    if backstop:
+        cmd += [_tool("timeout"), "--signal=KILL", f"{limits.wall_seconds + BACKSTOP_SECONDS:.3f}"]
     return cmd + [os.fspath(a) for a in argv]
 
 
@@ -396,7 +398,8 @@ def check_available() -> None:
 
 def start(argv: Sequence[str | os.PathLike], *, scratch: Path, read_only: Sequence[Path] = (),
           pythonpath: Sequence[Path] = (), limits: Limits = Limits(),
-          env: Mapping[str, str] | None = None, pass_fds: Sequence[int] = ()) -> SandboxProcess:
+          env: Mapping[str, str] | None = None, pass_fds: Sequence[int] = (),
+          backstop: bool = True) -> SandboxProcess:
     """Start ``argv`` in the sandbox and return it with pipes on its stdin and stdout.
 
     scratch: an existing folder, the only writable one, also the working directory, HOME
@@ -406,6 +409,10 @@ def start(argv: Sequence[str | os.PathLike], *, scratch: Path, read_only: Sequen
     env: extra environment variables; the caller's own environment is not passed on.
     pass_fds: further file descriptors of the caller's that the command keeps, at the same
         numbers (a listening socket, say); every other one is closed.
+    backstop: False runs the command with no ``timeout`` above it, for a command that
+        outlives the code it serves and must have no process of the code's user above it
+        (``timeout`` is dumpable, so that code could trace it and take its file descriptors).
+        Such a command keeps its own backstop (an ``alarm``): the parent's kill is still the limit.
 
     The interpreter (``sys.executable``), its virtualenv and ``/usr`` are always visible,
     read-only, at their own paths, so ``[sys.executable, "-m", module]`` works. The caller
@@ -416,7 +423,7 @@ def start(argv: Sequence[str | os.PathLike], *, scratch: Path, read_only: Sequen
     """
     scratch, paths, _ = _checked(argv, scratch, [*read_only, *pythonpath], (), limits)
     check_available()
-    return _launch(argv, scratch, paths, [Path(p).absolute() for p in pythonpath], limits, env, pass_fds)
+    return _launch(argv, scratch, paths, [Path(p).absolute() for p in pythonpath], limits, env, pass_fds, backstop)
 
 
 def _overlap(one: Path, other: Path) -> bool:
@@ -506,8 +513,8 @@ def _on_launcher(function, *args):
 
 
 def _launch(argv, scratch: Path, paths: list[Path], pythonpath: list[Path], limits: Limits, env,
-            pass_fds: Sequence[int] = ()) -> SandboxProcess:
-    command = _command(argv, scratch, paths, limits)
+            pass_fds: Sequence[int] = (), backstop: bool = True) -> SandboxProcess:
+    command = _command(argv, scratch, paths, limits, backstop=backstop)
     if os.geteuid() == 0:
         os.chown(scratch, UID, GID)
         os.chmod(scratch, 0o700)

@@ -158,11 +158,12 @@ def main(argv=None) -> int:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--zygote", type=int, metavar="FD",
                         help="serve as the zygote of a notebook's workers, on the listening socket FD")
+    parser.add_argument("--backstop", type=int, default=3600, help="the zygote's own end, in seconds from its start")
     args = parser.parse_args(argv)
     if args.zygote is not None:
         from autograder.grading.zygote import serve_as_zygote
 
-        return serve_as_zygote(args.zygote, lambda: _prepare(args.threads), _serve_the_harness)
+        return serve_as_zygote(args.zygote, args.backstop, lambda: _prepare(args.threads), _serve_the_harness)
     # Chosen (and cached) now, while the scratch folder is empty: torch asks for it lazily,
     # and a student's disk filler must not make the student's own correct code fail.
     tempfile.gettempdir()

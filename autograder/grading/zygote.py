@@ -11,8 +11,13 @@ Each child is a task's worker as a freshly started one would be:
 
 * its own CPU and memory limits, set by the child on itself before it reads anything
   (a fork starts with no CPU time spent);
-* the scratch folder emptied, and every other process of the sandbox killed, before it
-  is forked and again after it ends, so nothing of one task's run reaches the next;
+* every other process of the sandbox killed, its System V shared memory, queues and
+  semaphores removed and the scratch folder (and any other folder the sandbox may write)
+  emptied before it is forked and again after it ends, so nothing of one task's run
+  reaches the next; POSIX message queues, which could not be found again, are refused it
+  (``RLIMIT_MSGQUEUE`` 0);
+* the CPU time of a fresh worker: its task's limit less what the zygote's own start-up
+  took, which a fresh worker spends from its limit;
 * the random state, modules and settings of the zygote right after its start-up, which
   are those of a fresh worker (nothing before the fork draws a random number);
 * the protocol's stream on stdin and stdout: one end of a socket pair made by the task's
@@ -25,9 +30,12 @@ for signal N, as ``subprocess`` says it) once it ended. A line ``kill``, or the 
 end, kills the child. One task at a time: the tasks of a notebook are graded in turn.
 
 What the student's code can do here: it runs as the same user as the zygote, so it can
-kill or stop it, which only makes the notebook's later tasks start fresh workers
-(the harness falls back); the zygote is not dumpable, so the code cannot trace it or take
-its file descriptors; and what it could say as the zygote would still only be the
+kill or stop it, which only makes the notebook's later tasks start fresh workers (the
+harness falls back, and kills the zygote's sandbox where it stopped answering). The
+zygote is not dumpable, and no process of that user is above it (it runs without
+``timeout``, keeping its own backstop with ``alarm``; the ``bwrap`` processes above it are
+not dumpable either), so the code cannot trace it or take its file descriptors, the
+listening socket among them. What it could say as the zygote would still only be the
 student's side speaking, which the harness never believes. This module imports only the
 standard library; what it forks is the worker's own code (:mod:`autograder.grading.worker`).
 """
@@ -42,44 +50,72 @@ import select
 import shutil
 import signal
 import socket
+import stat
 import sys
 import time
 from pathlib import Path
 
 ORDER_BYTES = 4096
 SWEEP_ROUNDS = 200  # of SIGKILL to every process left over; a fork bomb at the sandbox's process limit dies in a few
+# Folders a sandbox may be able to write besides its scratch folder (none, where the grader runs as root):
+# what a task adds to one that the zygote can write is removed between tasks.
+OTHER_PLACES = ("/", "/dev", "/dev/shm", "/dev/mqueue", "/tmp", "/etc", "/run", "/var/tmp", "/home")
+_SYSV = {"shm": "shmctl", "msg": "msgctl", "sem": "semctl"}  # /proc/sysvipc/NAME, removed with NAME's IPC_RMID
+_IPC_RMID = 0
+_PR_SET_DUMPABLE = 4
 
 
-def serve_as_zygote(listener_fd: int, prepare, serve) -> int:
-    """Accept one task at a time on ``listener_fd``; ``prepare()`` once now, ``serve()`` in each child."""
+def serve_as_zygote(listener_fd: int, backstop_seconds: int, prepare, serve) -> int:
+    """Accept one task at a time on ``listener_fd``; ``prepare()`` once now, ``serve()`` in each child.
+
+    Ends itself (SIGALRM) ``backstop_seconds`` from now, should the grader not have killed it.
+    """
+    signal.alarm(max(1, backstop_seconds))  # not inherited by the children it forks
     listener = socket.socket(fileno=listener_fd)
-    _not_dumpable()
-    scratch = Path.cwd()
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.prctl(_PR_SET_DUMPABLE, 0, 0, 0, 0) != 0:
+        return 1  # never serve without it; every harness starts its worker afresh
+    try:
+        os.close(os.pidfd_open(os.getpid()))
+    except (AttributeError, OSError):
+        return 1  # no pidfd on this kernel: no way to wait for a child and the harness at once
+    places = _other_places()
     prepare()
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    start_up = int(usage.ru_utime + usage.ru_stime)
     while True:
         try:
             connection, _ = listener.accept()
         except OSError:
             return 0  # the grader closed the course of this notebook
         with connection:
-            _one_task(listener, connection, scratch, serve)
+            if not _one_task(listener, connection, places, start_up, serve, libc):
+                return 1  # something of the last task's could not be removed: the sandbox ends with this process
 
 
-def _one_task(listener, connection, scratch: Path, serve) -> None:
+def _one_task(listener, connection, places: dict, start_up: int, serve, libc) -> bool:
+    """Fork, watch and clean up after one task's worker; False where the sandbox cannot be made clean again."""
     try:
         message, fds, _, _ = socket.recv_fds(connection, ORDER_BYTES, 1)
         order = json.loads(message.decode())
-        cpu_seconds, memory_bytes = int(order["cpu_seconds"]), int(order["memory_bytes"])
+        # Its CPU limit counts from the fork; a fresh worker's counts its start-up too, which this one skips.
+        cpu_seconds = max(1, int(order["cpu_seconds"]) - start_up)
+        memory_bytes = int(order["memory_bytes"])
     except (OSError, ValueError, KeyError, TypeError):
-        return
+        return True
     if len(fds) != 1:
         for fd in fds:
             os.close(fd)
-        return
+        return True
     stream = fds[0]
-    if not (_sweep() and _empty(scratch)):
-        os.close(stream)  # the harness starts a fresh worker instead
-        return
+    # Without an answer the harness starts a fresh worker instead: for an order past this sandbox's own limits,
+    # and for a sandbox that cannot be made clean (this process then ends, and the sandbox with it).
+    if not (cpu_seconds + 1 <= _hard(resource.RLIMIT_CPU) and memory_bytes <= _hard(resource.RLIMIT_AS)):
+        os.close(stream)
+        return True
+    if not _clean(places, libc):
+        os.close(stream)
+        return False
     pid = os.fork()
     if pid == 0:
         _become_the_worker(listener, connection, stream, cpu_seconds, memory_bytes, serve)
@@ -93,22 +129,29 @@ def _one_task(listener, connection, scratch: Path, serve) -> None:
     if status is None:
         os.kill(pid, signal.SIGKILL)
         status = os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1])
-    _sweep()
-    _empty(scratch)
+    if not _sweep():
+        return False  # its processes outlive the sweep: ending the sandbox ends them
     try:
         connection.sendall(json.dumps({"status": status}).encode() + b"\n")
     except OSError:
         pass
+    return _clean(places, libc)
+
+
+def _hard(limit: int) -> float:
+    hard = resource.getrlimit(limit)[1]
+    return float("inf") if hard == resource.RLIM_INFINITY else hard
 
 
 def _become_the_worker(listener, connection, stream: int, cpu_seconds: int, memory_bytes: int, serve) -> None:
     """In the child: drop the zygote's sockets, take the task's limits and stream, serve. Never returns."""
-    code = 70
+    code = 1
     try:
         listener.close()
         connection.close()
         resource.setrlimit(resource.RLIMIT_CPU, (cpu_seconds, cpu_seconds + 1))
         resource.setrlimit(resource.RLIMIT_AS, (memory_bytes, memory_bytes))
+        resource.setrlimit(resource.RLIMIT_MSGQUEUE, (0, 0))
         os.dup2(stream, 0)
         os.dup2(stream, 1)
         os.close(stream)
@@ -117,8 +160,10 @@ def _become_the_worker(listener, connection, stream: int, cpu_seconds: int, memo
         tempfile.tempdir = None  # chosen again, in the emptied scratch folder, as a fresh worker would
         tempfile.gettempdir()
         code = serve()
+    except SystemExit as exit:  # ends as a fresh worker's Python would
+        code = exit.code if isinstance(exit.code, int) else (0 if exit.code is None else 1)
     except BaseException:  # noqa: BLE001 (the harness reads the end of the stream; nothing here to tell)
-        pass
+        code = 1
     finally:
         os._exit(code)
 
@@ -135,15 +180,8 @@ def _until_it_ends(pid: int, connection) -> int | None:
         os.close(pidfd)
 
 
-def _not_dumpable() -> None:
-    """No process of the student's may trace this one or open its file descriptors (prctl PR_SET_DUMPABLE 0)."""
-    libc = ctypes.CDLL(None, use_errno=True)
-    if libc.prctl(4, 0, 0, 0, 0) != 0:
-        raise OSError(ctypes.get_errno(), "prctl(PR_SET_DUMPABLE, 0) failed")
-
-
 def _ancestors() -> set[int]:
-    """This process and the ones above it in the sandbox (bwrap, timeout): the sweep spares them."""
+    """This process and the ones above it in the sandbox (the bwrap processes): the sweep spares them."""
     kept, pid = set(), os.getpid()
     while pid > 0 and pid not in kept:
         kept.add(pid)
@@ -155,42 +193,114 @@ def _ancestors() -> set[int]:
     return kept
 
 
-def _alive(pid: int) -> bool:
+def _gone(pid: int) -> bool:
+    """No thread of ``pid`` runs (a process whose first thread ended while another runs reads as a zombie)."""
     try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
+        threads = os.listdir(f"/proc/{pid}/task")
     except OSError:
-        return False
-    return stat[stat.rindex(")") + 2] not in "ZX"  # a zombie is dead; its parent reaps it
+        return True
+    for thread in threads:
+        try:
+            state = Path(f"/proc/{pid}/task/{thread}/stat").read_text()
+        except OSError:
+            continue
+        if state[state.rindex(")") + 2] not in "ZX":
+            return False
+    return True
 
 
 def _sweep() -> bool:
-    """SIGKILL every process of the sandbox but this one and its ancestors; True once none is left."""
+    """SIGKILL every process of the sandbox but this one and its ancestors; True once none of them runs."""
     kept = _ancestors()
     for _ in range(SWEEP_ROUNDS):
         others = [int(name) for name in os.listdir("/proc") if name.isdigit() and int(name) not in kept]
-        others = [pid for pid in others if _alive(pid)]
-        if not others:
-            return True
         for pid in others:
             try:
                 os.kill(pid, signal.SIGKILL)
             except OSError:
                 pass
+        if all(_gone(pid) for pid in others):
+            return True
         time.sleep(0.005)
     return False
 
 
-def _empty(scratch: Path) -> bool:
-    """Remove everything a task left in the scratch folder; True once it is empty."""
-    for entry in os.scandir(scratch):
+def _identities(folder: str) -> dict[str, tuple[int, int]]:
+    """What ``folder`` holds: each name with its file's identity (device, inode)."""
+    identities = {}
+    for entry in os.scandir(folder):
         try:
-            if entry.is_dir(follow_symlinks=False):
-                shutil.rmtree(entry.path)
-            else:
-                os.unlink(entry.path)
+            info = entry.stat(follow_symlinks=False)
+        except OSError:
+            continue
+        identities[entry.name] = (info.st_dev, info.st_ino)
+    return identities
+
+
+def _other_places() -> dict[str, dict[str, tuple[int, int]]]:
+    """The folders besides the scratch folder that this sandbox may write, with what each holds now."""
+    places = {}
+    for place in OTHER_PLACES:
+        if os.path.isdir(place) and os.access(place, os.W_OK):
+            try:
+                places[place] = _identities(place)
+            except OSError:
+                pass
+    return places
+
+
+def _clean(places: dict, libc) -> bool:
+    """Every other process gone, System V objects removed, the folders as they were; True where all of it holds.
+
+    A file a task replaced (a ``/dev/null`` of its own, say) cannot be put back: then False.
+    """
+    if not _sweep():
+        return False
+    for kind, remove in _SYSV.items():
+        for ident in _sysv_ids(kind):
+            getattr(libc, remove)(ident, *((0,) if kind == "sem" else ()), _IPC_RMID, None)
+    if any(_sysv_ids(kind) for kind in _SYSV):
+        return False
+    folders = {str(Path.cwd()): {}, **places}  # the scratch folder is emptied
+    for folder, kept in folders.items():
+        try:
+            for name, identity in _identities(folder).items():
+                if kept.get(name) != identity:
+                    _remove(os.path.join(folder, name))
+            if _identities(folder) != kept:
+                return False
+        except OSError:
+            return False
+    return True
+
+
+def _sysv_ids(kind: str) -> list[int]:
+    try:
+        rows = Path(f"/proc/sysvipc/{kind}").read_text().splitlines()[1:]
+    except OSError:
+        return []
+    return [int(row.split()[1]) for row in rows if row.strip()]
+
+
+def _remove(path: str) -> None:
+    """Remove a file or a whole folder, whatever modes the task gave it."""
+    def writable_and_again(function, failed, _):
+        try:
+            os.chmod(os.path.dirname(failed) or ".", stat.S_IRWXU)
+            if os.path.isdir(failed) and not os.path.islink(failed):
+                os.chmod(failed, stat.S_IRWXU)
+            function(failed)
         except OSError:
             pass
-    return not any(os.scandir(scratch))
+
+    try:
+        if os.path.isdir(path) and not os.path.islink(path):
+            os.chmod(path, stat.S_IRWXU)
+            shutil.rmtree(path, onerror=writable_and_again)
+        else:
+            os.unlink(path)
+    except OSError:
+        pass
 
 
 if __name__ == "__main__":
