@@ -322,7 +322,7 @@ def test_the_zip_is_a_zip_of_files_at_its_root(the_zip):
 def test_a_task_past_the_time_limit_is_stopped_and_it_and_the_later_tasks_score_zero(tmp_path, monkeypatch):
     ended, ending = [], threading.Event()
 
-    def slow_grading(path, only):
+    def slow_grading(path, only, zygote=None):
         ending.wait(120)  # a task that runs until the run gives up on it and ends its processes
         raise AssertionError("this task should have been given up on")
 

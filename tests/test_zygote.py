@@ -150,3 +150,20 @@ def test_a_forked_workers_cpu_and_wall_limits_end_it_with_the_usual_messages(han
         last = _worker(zygote, hand_in)
         assert isinstance(last.process, ForkedWorker) and "sleep" not in last.defs.probe("look")["processes"]
         last.close()
+
+
+def test_a_zygote_that_cannot_start_leaves_each_task_a_fresh_worker(tmp_path, monkeypatch):
+    """A socket path too long for this machine's temporary folder: no zygote, no arguments, no error."""
+    import tempfile
+
+    from autograder.course.tasks import tasks_of
+    from autograder.grading.grade import NotebookZygote
+
+    deep = tmp_path / ("x" * 120)
+    deep.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(deep))
+    zygote = NotebookZygote(tasks_of("p2_flow_matching.ipynb"))
+    try:
+        assert zygote.arguments() == [] and zygote.zygote is None
+    finally:
+        zygote.close()

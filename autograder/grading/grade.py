@@ -168,9 +168,13 @@ def grade_task(task: Task, notebook: Path) -> TaskResult:
         return _run_checks(task, hand_in.path)
 
 
-class _NotebookZygote:
-    """The worker zygote of one hand-in notebook's tasks (:mod:`autograder.grading.zygote`), started when a first
-    harness needs a worker, so that a notebook whose reports are all known starts none."""
+class NotebookZygote:
+    """The worker zygote of one hand-in notebook's ``tasks`` (:mod:`autograder.grading.zygote`); close it.
+
+    Started when a first harness needs a worker, so that a notebook whose reports are all
+    known starts none; a caller that grades the tasks one call of :func:`grade_hand_in` at
+    a time passes it to each.
+    """
 
     def __init__(self, tasks: list[Task]):
         self.tasks = tasks
@@ -199,7 +203,7 @@ class _NotebookZygote:
             self.zygote.close()
 
 
-def _run_checks(task: Task, notebook: Path, zygote: _NotebookZygote | None = None) -> TaskResult:
+def _run_checks(task: Task, notebook: Path, zygote: NotebookZygote | None = None) -> TaskResult:
     from autograder.grading.training_cache import report_once
 
     ended = []  # why the harness left no report
@@ -271,20 +275,25 @@ def grade_notebook(notebook: Path, only: list[str] | None = None) -> dict[str, T
     return grade_hand_in(notebook, only)[1]
 
 
-def grade_hand_in(notebook: Path, only: list[str] | None = None) -> tuple[HandIn, dict[str, TaskResult]]:
+def grade_hand_in(notebook: Path, only: list[str] | None = None,
+                  zygote: NotebookZygote | None = None) -> tuple[HandIn, dict[str, TaskResult]]:
     """``(hand-in, {grade_id: TaskResult})``: every task of the notebook, or just the ``only`` ones.
 
     The notebook is recognised and repaired first (:func:`prepared_hand_in`), which raises
     :class:`HandInError` (a ``ValueError``) before any task starts when the hand-in cannot
     be graded at all, ``ValueError`` for a file that is none of the course's notebooks.
+    The tasks' workers are forked from ``zygote`` (the caller's, which it closes), else from
+    one made for these tasks.
     """
     with prepared_hand_in(notebook) as hand_in:
         tasks = [t for t in tasks_of(hand_in.name) if not only or t.grade_id in only]
         if not tasks:
             raise _not_of_this_course(Path(notebook))
         require_sandbox()
-        zygote = _NotebookZygote(tasks)
+        own = zygote is None
+        zygote = NotebookZygote(tasks) if own else zygote
         try:
             return hand_in, {task.grade_id: _run_checks(task, hand_in.path.resolve(), zygote) for task in tasks}
         finally:
-            zygote.close()
+            if own:
+                zygote.close()

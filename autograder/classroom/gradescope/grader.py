@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from autograder.grading import sandbox
-from autograder.grading.grade import TaskResult, grade_hand_in, prepared_hand_in, require_sandbox
+from autograder.grading.grade import NotebookZygote, TaskResult, grade_hand_in, prepared_hand_in, require_sandbox
 from autograder.course.paths import NOTEBOOKS, ROOT
 from autograder.course.tasks import TASKS, Task, tasks_of
 from flappy.files import atomic_open
@@ -220,10 +220,10 @@ def _become_subreaper() -> None:
         pass  # not Linux: only the graders' own processes are ended
 
 
-def _grade_task(path: Path, shown: Path, task: Task, log) -> tuple[TaskResult, list[str]]:
+def _grade_task(path: Path, shown: Path, task: Task, log, zygote: NotebookZygote) -> tuple[TaskResult, list[str]]:
     """One task of one hand-in, through :func:`grade_hand_in`: ``(result, the hand-in's repairs)``."""
     try:
-        hand_in, graded = grade_hand_in(path, [task.grade_id])
+        hand_in, graded = grade_hand_in(path, [task.grade_id], zygote)
         return graded[task.grade_id], hand_in.repairs
     except ValueError as error:
         return _zero(task, str(error).replace(str(path), str(shown))), []
@@ -262,23 +262,27 @@ def grade_submission(submission: Path, only: list[str] | None = None, log=print,
             shown = path.relative_to(submission)
             lines.append(f"{name}: graded from {shown}" + ("" if path.name == name else " (recognised by its content)"))
             repairs_said = False
-            for task in tasks:
-                started = time.monotonic()
-                if started >= deadline:
-                    graded.append(Graded(task, _zero(task, out_of_time)))
-                    continue
-                running = pool.submit(_grade_task, path, shown, task, log)
-                try:
-                    result, repairs = running.result(timeout=deadline - started)
-                except FuturesTimeout:
-                    _end_the_graders()
-                    running.result()  # the harness is gone, so this returns at once
-                    result, repairs = _zero(task, out_of_time), []
-                if repairs and not repairs_said:
-                    lines += [f"  repaired: {r}" for r in repairs if "was graded as" not in r]
-                    repairs_said = True
-                graded.append(Graded(task, result, time.monotonic() - started, path, str(shown)))
-                log(f"{task.grade_id}: {result.points:g} / {result.max_points:g} ({graded[-1].seconds:.0f} s)")
+            zygote = NotebookZygote(tasks)  # the notebook's task workers are forked from one (a killed one: fresh)
+            try:
+                for task in tasks:
+                    started = time.monotonic()
+                    if started >= deadline:
+                        graded.append(Graded(task, _zero(task, out_of_time)))
+                        continue
+                    running = pool.submit(_grade_task, path, shown, task, log, zygote)
+                    try:
+                        result, repairs = running.result(timeout=deadline - started)
+                    except FuturesTimeout:
+                        _end_the_graders()
+                        running.result()  # the harness is gone, so this returns at once
+                        result, repairs = _zero(task, out_of_time), []
+                    if repairs and not repairs_said:
+                        lines += [f"  repaired: {r}" for r in repairs if "was graded as" not in r]
+                        repairs_said = True
+                    graded.append(Graded(task, result, time.monotonic() - started, path, str(shown)))
+                    log(f"{task.grade_id}: {result.points:g} / {result.max_points:g} ({graded[-1].seconds:.0f} s)")
+            finally:
+                zygote.close()
     lines += found.notes
     return graded, lines
 
