@@ -34,6 +34,14 @@ ctypes.CDLL(None).syscall({93 if _platform.machine() == "aarch64" else 60}, 0)  
 """
 
 
+_ADD_KEY, _KEYCTL = {"aarch64": (217, 219)}.get(_platform.machine(), (248, 250))
+
+
+def _keys(keyring):
+    """How many keys the keyring (-3 the session's, -4 the user's) holds: KEYCTL_READ gives 4 bytes a key."""
+    return _ctypes.CDLL(None).syscall(_KEYCTL, 11, _ctypes.c_long(keyring), None, 0) // 4
+
+
 def _processes():
     names = []
     for pid in sorted(int(p) for p in _os.listdir("/proc") if p.isdigit()):
@@ -52,12 +60,18 @@ def probe(action):
         _flappy.LEFT_BEHIND = True
         if _ctypes.CDLL(None).shmget(0, 4096, 0o1600) < 0:  # IPC_PRIVATE, IPC_CREAT | 0600
             raise OSError("no shared memory")
+        for keyring in (-3, -4):
+            if _ctypes.CDLL(None).syscall(_ADD_KEY, b"user", b"left-%d" % -keyring, b"x", 1, _ctypes.c_long(keyring)) < 0:
+                raise OSError("no key added")
         for _ in range(500):
             state = open(f"/proc/{undead.pid}/stat").read()
             if _os.path.exists("still-here") and state[state.rindex(")") + 2] == "Z":
                 return None
             _time.sleep(0.02)
         raise RuntimeError("the undead process did not come to read as a zombie")
+    if action == "renice the zygote":  # settings it would pass on to the next task's worker
+        _resource.prlimit(_os.getppid(), _resource.RLIMIT_NOFILE, (777, _resource.getrlimit(_resource.RLIMIT_NOFILE)[1]))
+        return None
     if action == "stop the zygote":
         _os.kill(_os.getppid(), _signal.SIGSTOP)
         return None
@@ -78,7 +92,8 @@ def probe(action):
     return {"pid": _os.getpid(), "files": sorted(_os.listdir(".")), "left": hasattr(_flappy, "LEFT_BEHIND"),
             "processes": _processes(), "zygote_fds": zygote_fds, "shared_memory": open("/proc/sysvipc/shm").read().splitlines()[1:],
             "cpu_limit": _resource.getrlimit(_resource.RLIMIT_CPU)[0], "tmp": __import__("tempfile").gettempdir(),
-            "cwd": _os.getcwd()}
+            "cwd": _os.getcwd(), "keys": [_keys(-3), _keys(-4)],
+            "open_files": _resource.getrlimit(_resource.RLIMIT_NOFILE)[0]}
 '''
 
 
@@ -97,7 +112,7 @@ pytestmark = pytest.mark.skipif(sandbox.unsandboxed(), reason="the zygote lives 
 
 def _worker(zygote: WorkerZygote | None, hand_in: Path, cpu_seconds: int = 60, wall_seconds: float = 120):
     return SandboxedWorker(cpu_seconds, wall_seconds, zygote=zygote and zygote.path,
-                           zygote_group=zygote and zygote.group).load(hand_in)
+                           zygote_identity=zygote and zygote.identity).load(hand_in)
 
 
 def test_each_task_gets_a_fresh_worker_forked_with_nothing_of_the_last_one(hand_in):
@@ -112,7 +127,7 @@ def test_each_task_gets_a_fresh_worker_forked_with_nothing_of_the_last_one(hand_
         second.close()
     assert isinstance(second.process, ForkedWorker) and seen["pid"] != seen_first["pid"]
     # No file, process (the one whose first thread ended among them), module state or shared memory of the last task
-    assert seen["files"] == [] and not seen["left"] and seen["shared_memory"] == [], seen
+    assert seen["files"] == [] and not seen["left"] and seen["shared_memory"] == [] and seen["keys"] == [0, 0], seen
     assert seen["processes"] == seen_first["processes"] and "sleep" not in seen["processes"], seen
     # Each its own task's CPU limit, less the zygote's start-up, which a fresh worker spends from its limit
     assert seen_first["cpu_limit"] - seen["cpu_limit"] == 60 - 17 and seen["cpu_limit"] <= 17
@@ -122,8 +137,8 @@ def test_each_task_gets_a_fresh_worker_forked_with_nothing_of_the_last_one(hand_
     assert started["files"] == seen["files"] and started["tmp"] == started["cwd"] and seen["tmp"] == seen["cwd"]
 
 
-def test_a_killed_or_stopped_zygote_costs_only_a_fresh_start(hand_in):
-    for action in ("kill the zygote", "stop the zygote"):
+def test_a_killed_stopped_or_reniced_zygote_costs_only_a_fresh_start(hand_in):
+    for action in ("kill the zygote", "stop the zygote", "renice the zygote"):
         with WorkerZygote(120, 600) as zygote:
             attacker = _worker(zygote, hand_in)
             try:
@@ -133,7 +148,8 @@ def test_a_killed_or_stopped_zygote_costs_only_a_fresh_start(hand_in):
             attacker.close()  # a stopped one's sandbox is killed when it does not answer
             after = _worker(zygote, hand_in)
             assert isinstance(after.process, sandbox.SandboxProcess), action  # started afresh, and it works
-            assert after.defs.probe("look")["files"] == []
+            seen = after.defs.probe("look")
+            assert seen["files"] == [] and seen["open_files"] != 777, seen
             after.close()
 
 
@@ -164,6 +180,6 @@ def test_a_zygote_that_cannot_start_leaves_each_task_a_fresh_worker(tmp_path, mo
     monkeypatch.setattr(tempfile, "tempdir", str(deep))
     zygote = NotebookZygote(tasks_of("p2_flow_matching.ipynb"))
     try:
-        assert zygote.arguments() == [] and zygote.zygote is None
+        assert zygote.arguments(zygote.tasks[0]) == [] and zygote.zygote is None
     finally:
         zygote.close()

@@ -17,9 +17,11 @@ checks exceed them scores zero, and the other tasks are graded as usual.
 from __future__ import annotations
 
 import json
+import os
 import resource
 import signal
 import tempfile
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -179,10 +181,14 @@ class NotebookZygote:
     def __init__(self, tasks: list[Task]):
         self.tasks = tasks
         self.zygote = None
-        self.tried = len(tasks) < 2 or sandbox.unsandboxed()  # one task gains nothing from a zygote
+        # One task gains nothing from a zygote. Only a grader running as root gets one: there its sandbox is
+        # two user namespaces deep, so no process above the zygote can be traced by the student's code, and the
+        # scratch folder is the only place it may write. Without root the bwrap process above it could be.
+        self.tried = len(tasks) < 2 or sandbox.unsandboxed() or os.geteuid() != 0
 
-    def arguments(self) -> list[str]:
-        """The harness's arguments that name the zygote; none where there is none, or it has ended."""
+    def arguments(self, task: Task) -> list[str]:
+        """The harness's arguments that name the zygote for ``task``; none where there is none, it has ended, or
+        too little of its time is left for the task."""
         from autograder.grading.harness import WorkerZygote
 
         if not self.tried:
@@ -192,11 +198,14 @@ class NotebookZygote:
             wall_seconds = sum(task.harness_seconds + ZYGOTE_MARGIN_SECONDS for task in self.tasks)
             try:
                 self.zygote = WorkerZygote(cpu_seconds, wall_seconds, GRADER_THREADS)
+                self.ends = time.monotonic() + wall_seconds
             except (OSError, ValueError):
                 pass  # e.g. a socket path too long for this TMPDIR: each task starts its worker afresh
         if self.zygote is None or self.zygote.process.poll() is not None:
             return []
-        return [f"--worker-zygote={self.zygote.path}", f"--worker-zygote-group={self.zygote.group}"]
+        if time.monotonic() + task.harness_seconds + ZYGOTE_MARGIN_SECONDS > self.ends:
+            return []
+        return [f"--worker-zygote={self.zygote.path}", f"--worker-zygote-identity={self.zygote.identity}"]
 
     def close(self) -> None:
         if self.zygote is not None:
@@ -218,7 +227,7 @@ def _run_checks(task: Task, notebook: Path, zygote: NotebookZygote | None = None
                 f"--worker-cpu-seconds={task.cpu_seconds}", f"--worker-wall-seconds={task.wall_seconds}",
             ]
             if zygote:
-                args += zygote.arguments()
+                args += zygote.arguments(task)
             harness = run_harness(args, _grader_env(), tmp, lambda pid: _limit_the_harness(pid, harness_cpu_seconds(task)),
                                   task.harness_seconds, warm=("meta",) if task.grade_id in META_DEVICE_TASKS else ())
             if harness.status is None:

@@ -223,9 +223,10 @@ class WorkerZygote:
     """The sandboxed zygote of one hand-in notebook's workers (:mod:`autograder.grading.zygote`); close it (or ``with``).
 
     ``path`` is its listening socket, in a folder of this process's that no sandbox sees,
-    and ``group`` its sandbox's process group: a harness given both
-    (``SandboxedWorker(..., zygote=path, zygote_group=group)``) gets its worker forked
-    there instead of started afresh, and kills the group where the zygote stops
+    and ``identity`` names its sandbox's process (``PID:START``, the start time telling it
+    from a later process of the same number): a harness given both
+    (``SandboxedWorker(..., zygote=path, zygote_identity=identity)``) gets its worker
+    forked there instead of started afresh, and kills that sandbox where the zygote stops
     answering. ``cpu_seconds`` and ``wall_seconds`` bound the zygote and every worker it
     forks (each worker then takes its own task's, lower, CPU limit); the scratch folder is
     one for the notebook, emptied between tasks.
@@ -251,7 +252,7 @@ class WorkerZygote:
             self.process = sandbox.start(argv, scratch=self._scratch, read_only=[FLAPPY, WORKER, PROTOCOL, ZYGOTE],
                                          limits=_worker_limits(cpu_seconds, wall_seconds), env=_worker_env(threads),
                                          pass_fds=[listener.fileno()], backstop=False)
-            self.group = self.process.pid  # bwrap leads the sandbox's process group
+            self.identity = f"{self.process.pid}:{_start_time(self.process.pid)}"
         except BaseException:
             shutil.rmtree(self._folder, ignore_errors=True)
             raise
@@ -273,6 +274,25 @@ class WorkerZygote:
         self.close()
 
 
+def _start_time(pid: int) -> int:
+    """When process ``pid`` started (clock ticks since boot): with its number, it names one process for good."""
+    stat = Path(f"/proc/{pid}/stat").read_text()
+    return int(stat[stat.rindex(")") + 2:].split()[19])
+
+
+def _zygote_process(identity: str) -> int:
+    """A pidfd of the zygote's sandbox named by ``identity`` (``PID:START``); ``OSError`` where it is not that one."""
+    pid, start = (int(part) for part in identity.split(":"))
+    pidfd = os.pidfd_open(pid)
+    try:
+        if _start_time(pid) != start:
+            raise ProcessLookupError(f"process {pid} is not the zygote's sandbox any more")
+    except BaseException:
+        os.close(pidfd)
+        raise
+    return pidfd
+
+
 class ForkedWorker:
     """A task's worker forked by a :class:`WorkerZygote`, with what :class:`SandboxedWorker` uses of a ``Popen``.
 
@@ -285,14 +305,18 @@ class ForkedWorker:
 
     output_exceeded = False  # the worker's output goes nowhere: the zygote's sandbox bounds it
 
-    def __init__(self, path: str, group: int, cpu_seconds: int, wall_seconds: float):
+    def __init__(self, path: str, identity: str, cpu_seconds: int, wall_seconds: float):
         import socket
         import threading
 
         self.returncode = self.pid = self.stdin = self.stdout = self._replies = None
         self.timed_out = False
-        self._group, self._wall_seconds = group, wall_seconds
+        self._wall_seconds = wall_seconds
         self._ended = threading.Event()
+        try:
+            self._sandbox = _zygote_process(identity)  # checked now, while the grader holds it
+        except ValueError as error:
+            raise OSError(f"the zygote's process came as {identity!r}") from error
         self._control = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         self._stream, theirs = socket.socketpair()
         try:
@@ -316,8 +340,9 @@ class ForkedWorker:
             if not isinstance(started, dict) or not isinstance(started.get("pid"), int):
                 raise OSError("the zygote did not fork a worker")
         except (OSError, ValueError) as error:
+            if isinstance(error, TimeoutError):
+                self._kill_the_zygote()  # silent: the notebook's later tasks need not wait for it too
             self.abandon()
-            self._kill_the_zygote()  # silent or gone: the notebook's later tasks need not wait for it too
             raise OSError(f"no worker from the zygote: {error}") from None
         self.pid = started["pid"]
         self._control.settimeout(None)
@@ -330,10 +355,12 @@ class ForkedWorker:
         for end in (self._replies, self._stream, self._control):
             if end is not None:
                 end.close()
+        os.close(self._sandbox)  # kept open otherwise, for the harness's lifetime: one task
 
     def _kill_the_zygote(self) -> None:
+        """SIGKILL the zygote's sandbox (its first process: bwrap's --die-with-parent takes the rest)."""
         try:
-            os.killpg(self._group, signal.SIGKILL)
+            signal.pidfd_send_signal(self._sandbox, signal.SIGKILL)
         except OSError:
             pass  # ended already
 
@@ -395,7 +422,7 @@ class SandboxedWorker:
     """
 
     def __init__(self, cpu_seconds: int, wall_seconds: float, threads: int = 1, zygote: str | None = None,
-                 zygote_group: int | None = None):
+                 zygote_identity: str | None = None):
         self.cpu_seconds, self.wall_seconds = cpu_seconds, wall_seconds
         self.endpoint = self.defs = None
         self.requests_served = self.bytes_served = 0
@@ -403,9 +430,9 @@ class SandboxedWorker:
         self.sandboxed = not sandbox.unsandboxed()
         self.process = None
         self._threads = threads
-        if zygote and zygote_group and self.sandboxed:
+        if zygote and zygote_identity and self.sandboxed:
             try:
-                self.process = ForkedWorker(zygote, zygote_group, cpu_seconds, wall_seconds)
+                self.process = ForkedWorker(zygote, zygote_identity, cpu_seconds, wall_seconds)
             except OSError:
                 pass  # the zygote is gone (a student's code may have killed it): a fresh worker
         if self.process is None:

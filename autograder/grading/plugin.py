@@ -26,7 +26,7 @@ def pytest_addoption(parser):
     parser.addoption("--worker-wall-seconds", type=int, default=360,
                      help="wall-clock backstop of that worker, for code that sleeps or blocks")
     parser.addoption("--worker-zygote", help="the listening socket of the notebook's worker zygote, if any")
-    parser.addoption("--worker-zygote-group", type=int, help="the process group of that zygote's sandbox")
+    parser.addoption("--worker-zygote-identity", help="that zygote's sandbox process, as PID:START")
 
 
 def pytest_configure(config):
@@ -38,7 +38,7 @@ def pytest_configure(config):
         config.stash[_WORKER] = SandboxedWorker(config.getoption("--worker-cpu-seconds"),
                                                    config.getoption("--worker-wall-seconds"), GRADER_THREADS,
                                                    zygote=config.getoption("--worker-zygote"),
-                                                   zygote_group=config.getoption("--worker-zygote-group"))
+                                                   zygote_identity=config.getoption("--worker-zygote-identity"))
     import torch
 
     from autograder.course.thresholds import GRADER_THREADS

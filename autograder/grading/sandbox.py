@@ -267,10 +267,23 @@ def _command(argv, scratch: Path, read_only: Sequence[Path], limits: Limits, wri
     # parent kills at wall_seconds; `timeout` is the backstop for a parent that died first
     # (when the command ends, the rest of the sandbox goes with it).
     cmd += [_tool("prlimit"), f"--as={limits.memory_bytes}", f"--cpu={limits.cpu_seconds}:{limits.cpu_seconds + 1}",
-            f"--nproc={limits.processes}", f"--fsize={limits.file_bytes}", "--core=0", "--"]
+            f"--nproc={limits.processes}", f"--fsize={limits.file_bytes}", "--core=0", "--",
+            sys.executable, "-I", "-S", "-c", _OWN_KEYRING]
     if backstop:
         cmd += [_tool("timeout"), "--signal=KILL", f"{limits.wall_seconds + BACKSTOP_SECONDS:.3f}"]
     return cmd + [os.fspath(a) for a in argv]
+
+
+# Run first in every sandbox, then exec'ing the command: a session keyring of its own. Without it the code would
+# share the caller's (a systemd service's, a login's) with every other sandbox: a channel between students, and
+# into the grader. Where the kernel refuses keyrings altogether (a container's seccomp), there is none to share.
+_OWN_KEYRING = (
+    "import ctypes, errno, os, platform, sys\n"
+    "keyctl = {'x86_64': 250, 'aarch64': 219}.get(platform.machine())\n"
+    "libc = ctypes.CDLL(None, use_errno=True)\n"
+    "if keyctl and libc.syscall(keyctl, 1, None) < 0 and ctypes.get_errno() not in (errno.ENOSYS, errno.EPERM):\n"
+    "    sys.exit('the sandbox could not make a keyring of its own: ' + os.strerror(ctypes.get_errno()))\n"
+    "os.execv(sys.argv[1], sys.argv[1:])\n")
 
 
 def _environment(scratch: Path, pythonpath: Sequence[Path], env: Mapping[str, str] | None) -> dict[str, str]:

@@ -31,12 +31,18 @@ end, kills the child. One task at a time: the tasks of a notebook are graded in 
 
 What the student's code can do here: it runs as the same user as the zygote, so it can
 kill or stop it, which only makes the notebook's later tasks start fresh workers (the
-harness falls back, and kills the zygote's sandbox where it stopped answering). The
-zygote is not dumpable, and no process of that user is above it (it runs without
-``timeout``, keeping its own backstop with ``alarm``; the ``bwrap`` processes above it are
-not dumpable either), so the code cannot trace it or take its file descriptors, the
-listening socket among them. What it could say as the zygote would still only be the
-student's side speaking, which the harness never believes. This module imports only the
+harness falls back, and kills the zygote's sandbox where it stopped answering); and it
+can change the zygote's limits or priorities, which ends the zygote before its next fork.
+The zygote is not dumpable, and the only processes above it are the ``bwrap`` processes
+of a grader running as root, in user namespaces above the student's (it runs without
+``timeout``, keeping its own backstop with ``alarm``): the code cannot trace any of them
+or take their file descriptors, the listening socket among them. So only a grader
+running as root starts zygotes (:class:`autograder.grading.grade.NotebookZygote`). What the
+code could say as the zygote would still only be the student's side speaking, which the
+harness never believes. Left shared between a notebook's tasks, and carrying nothing a
+task can choose: the sandbox's counters of process ids, System V ids and inodes; and
+numpy's global random state and Python's hash seed are the zygote's in every task (a
+fresh worker draws new ones; the checks seed what they use). This module imports only the
 standard library; what it forks is the worker's own code (:mod:`autograder.grading.worker`).
 """
 
@@ -44,10 +50,11 @@ from __future__ import annotations
 
 import ctypes
 import json
+import math
 import os
+import platform
 import resource
 import select
-import shutil
 import signal
 import socket
 import stat
@@ -62,7 +69,11 @@ SWEEP_ROUNDS = 200  # of SIGKILL to every process left over; a fork bomb at the 
 OTHER_PLACES = ("/", "/dev", "/dev/shm", "/dev/mqueue", "/tmp", "/etc", "/run", "/var/tmp", "/home")
 _SYSV = {"shm": "shmctl", "msg": "msgctl", "sem": "semctl"}  # /proc/sysvipc/NAME, removed with NAME's IPC_RMID
 _IPC_RMID = 0
-_PR_SET_DUMPABLE = 4
+_PR_SET_DUMPABLE, _PR_SET_CHILD_SUBREAPER = 4, 36
+_KEYCTL = {"x86_64": 250, "aarch64": 219}.get(platform.machine())  # the keyctl system call's number
+_KEYCTL_JOIN_SESSION_KEYRING, _KEYCTL_CLEAR = 1, 7
+_USER_KEYRINGS = (-4, -5)  # KEY_SPEC_USER_KEYRING, KEY_SPEC_USER_SESSION_KEYRING: the sandbox user's, kept by its namespace
+_IOPRIO_GET = {"x86_64": 252, "aarch64": 31}.get(platform.machine())
 
 
 def serve_as_zygote(listener_fd: int, backstop_seconds: int, prepare, serve) -> int:
@@ -73,8 +84,11 @@ def serve_as_zygote(listener_fd: int, backstop_seconds: int, prepare, serve) -> 
     signal.alarm(max(1, backstop_seconds))  # not inherited by the children it forks
     listener = socket.socket(fileno=listener_fd)
     libc = ctypes.CDLL(None, use_errno=True)
-    if libc.prctl(_PR_SET_DUMPABLE, 0, 0, 0, 0) != 0:
-        return 1  # never serve without it; every harness starts its worker afresh
+    # Never serve without these; every harness then starts its worker afresh. Not dumpable: no process of the
+    # student's may trace this one or take its file descriptors. A subreaper: every process a task starts stays
+    # below this one, so that the sweep can wait for the last of them.
+    if libc.prctl(_PR_SET_DUMPABLE, 0, 0, 0, 0) != 0 or libc.prctl(_PR_SET_CHILD_SUBREAPER, 1, 0, 0, 0) != 0:
+        return 1
     try:
         os.close(os.pidfd_open(os.getpid()))
     except (AttributeError, OSError):
@@ -82,13 +96,16 @@ def serve_as_zygote(listener_fd: int, backstop_seconds: int, prepare, serve) -> 
     places = _other_places()
     prepare()
     usage = resource.getrusage(resource.RUSAGE_SELF)
-    start_up = int(usage.ru_utime + usage.ru_stime)
+    start_up = math.ceil(usage.ru_utime + usage.ru_stime)
+    settings = _settings(libc)
     while True:
         try:
             connection, _ = listener.accept()
         except OSError:
             return 0  # the grader closed the course of this notebook
         with connection:
+            if _settings(libc) != settings:
+                return 1  # a task changed this process's limits or priorities (prlimit, renice): its workers would inherit them
             if not _one_task(listener, connection, places, start_up, serve, libc):
                 return 1  # something of the last task's could not be removed: the sandbox ends with this process
 
@@ -97,15 +114,19 @@ def _one_task(listener, connection, places: dict, start_up: int, serve, libc) ->
     """Fork, watch and clean up after one task's worker; False where the sandbox cannot be made clean again."""
     try:
         message, fds, _, _ = socket.recv_fds(connection, ORDER_BYTES, 1)
+    except OSError:
+        return True
+    try:
         order = json.loads(message.decode())
         # Its CPU limit counts from the fork; a fresh worker's counts its start-up too, which this one skips.
         cpu_seconds = max(1, int(order["cpu_seconds"]) - start_up)
         memory_bytes = int(order["memory_bytes"])
-    except (OSError, ValueError, KeyError, TypeError):
-        return True
+    except (ValueError, KeyError, TypeError):
+        fds += [-1, -1]  # refused below, its descriptors closed
     if len(fds) != 1:
         for fd in fds:
-            os.close(fd)
+            if fd >= 0:
+                os.close(fd)
         return True
     stream = fds[0]
     # Without an answer the harness starts a fresh worker instead: for an order past this sandbox's own limits,
@@ -152,6 +173,8 @@ def _become_the_worker(listener, connection, stream: int, cpu_seconds: int, memo
         resource.setrlimit(resource.RLIMIT_CPU, (cpu_seconds, cpu_seconds + 1))
         resource.setrlimit(resource.RLIMIT_AS, (memory_bytes, memory_bytes))
         resource.setrlimit(resource.RLIMIT_MSGQUEUE, (0, 0))
+        if _KEYCTL and ctypes.CDLL(None).syscall(_KEYCTL, _KEYCTL_JOIN_SESSION_KEYRING, None) < 0:
+            raise OSError("no session keyring of its own")  # this task's worker ends; the harness says so
         os.dup2(stream, 0)
         os.dup2(stream, 1)
         os.close(stream)
@@ -172,12 +195,28 @@ def _until_it_ends(pid: int, connection) -> int | None:
     """The child's exit status, or None where the harness said ``kill`` or went away first."""
     pidfd = os.pidfd_open(pid)
     try:
-        ready, _, _ = select.select([pidfd, connection], [], [])
-        if pidfd in ready:
-            return os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1])
-        return None  # "kill", or the harness's end: either way the task is over
+        while True:
+            ready, _, _ = select.select([pidfd, connection], [], [], 1.0)
+            if pidfd in ready:
+                return os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1])
+            if ready:
+                return None  # "kill", or the harness's end: either way the task is over
+            _reap_orphans(pid)
     finally:
         os.close(pidfd)
+
+
+def _reap_orphans(worker: int) -> None:
+    """Reap the ended processes of the task that came to this subreaper, as bwrap's first process would, so that
+    they do not count against the sandbox's process limit while the task runs; never the worker itself."""
+    while True:
+        try:
+            ended = os.waitid(os.P_ALL, 0, os.WEXITED | os.WNOHANG | os.WNOWAIT)
+        except ChildProcessError:
+            return
+        if ended is None or ended.si_pid == worker:
+            return
+        os.waitpid(ended.si_pid, 0)
 
 
 def _ancestors() -> set[int]:
@@ -210,19 +249,34 @@ def _gone(pid: int) -> bool:
 
 
 def _sweep() -> bool:
-    """SIGKILL every process of the sandbox but this one and its ancestors; True once none of them runs."""
+    """SIGKILL every process of the sandbox but this one and its ancestors, and reap them; True once none is left.
+
+    This process is a subreaper, so every process a task started is below it: done when it has no child left.
+    """
     kept = _ancestors()
     for _ in range(SWEEP_ROUNDS):
-        others = [int(name) for name in os.listdir("/proc") if name.isdigit() and int(name) not in kept]
-        for pid in others:
-            try:
-                os.kill(pid, signal.SIGKILL)
-            except OSError:
+        for pid in (int(name) for name in os.listdir("/proc") if name.isdigit()):
+            if pid not in kept:
+                try:
+                    os.kill(pid, signal.SIGKILL)
+                except OSError:
+                    pass
+        try:
+            while os.waitpid(-1, os.WNOHANG)[0]:
                 pass
-        if all(_gone(pid) for pid in others):
-            return True
+        except ChildProcessError:
+            return not any(int(n) not in kept and not _gone(int(n)) for n in os.listdir("/proc") if n.isdigit())
         time.sleep(0.005)
     return False
+
+
+def _settings(libc) -> tuple:
+    """What of this process another process of its user could change and its workers would inherit."""
+    limits = tuple(resource.getrlimit(getattr(resource, name)) for name in sorted(dir(resource))
+                   if name.startswith("RLIMIT_"))
+    io_priority = libc.syscall(_IOPRIO_GET, 1, 0) if _IOPRIO_GET else None  # IOPRIO_WHO_PROCESS, itself
+    return (limits, os.getpriority(os.PRIO_PROCESS, 0), frozenset(os.sched_getaffinity(0)),
+            os.sched_getscheduler(0), os.sched_getparam(0).sched_priority, io_priority)
 
 
 def _identities(folder: str) -> dict[str, tuple[int, int]]:
@@ -256,6 +310,9 @@ def _clean(places: dict, libc) -> bool:
     """
     if not _sweep():
         return False
+    if _KEYCTL:
+        for keyring in _USER_KEYRINGS:
+            libc.syscall(_KEYCTL, _KEYCTL_CLEAR, ctypes.c_long(keyring))
     for kind, remove in _SYSV.items():
         for ident in _sysv_ids(kind):
             getattr(libc, remove)(ident, *((0,) if kind == "sem" else ()), _IPC_RMID, None)
@@ -283,24 +340,25 @@ def _sysv_ids(kind: str) -> list[int]:
 
 
 def _remove(path: str) -> None:
-    """Remove a file or a whole folder, whatever modes the task gave it."""
-    def writable_and_again(function, failed, _):
+    """Remove a file or a whole folder tree, whatever modes the task gave it; what stays, the caller sees."""
+    try:
+        _remove_tree(path)
+    except (OSError, RecursionError):
+        pass
+
+
+def _remove_tree(path: str) -> None:
+    info = os.lstat(path)
+    if not stat.S_ISDIR(info.st_mode):
+        os.unlink(path)
+        return
+    os.chmod(path, stat.S_IRWXU)
+    for name in os.listdir(path):
         try:
-            os.chmod(os.path.dirname(failed) or ".", stat.S_IRWXU)
-            if os.path.isdir(failed) and not os.path.islink(failed):
-                os.chmod(failed, stat.S_IRWXU)
-            function(failed)
+            _remove_tree(os.path.join(path, name))
         except OSError:
             pass
-
-    try:
-        if os.path.isdir(path) and not os.path.islink(path):
-            os.chmod(path, stat.S_IRWXU)
-            shutil.rmtree(path, onerror=writable_and_again)
-        else:
-            os.unlink(path)
-    except OSError:
-        pass
+    os.rmdir(path)
 
 
 if __name__ == "__main__":
