@@ -474,3 +474,21 @@ def test_prepare_gives_a_command_to_start_elsewhere_with_writable_folders(scratc
             sandbox.prepare([sys.executable, "-c", "pass"], scratch=scratch, writable=overlapping)
     with pytest.raises(ValueError, match="overlaps"):
         sandbox.prepare([sys.executable, "-c", "pass"], scratch=scratch, read_only=[shown], writable=[tmp_path])
+
+
+def test_the_kernels_keyrings_are_refused_to_sandboxed_code(tmp_path):
+    """Keyrings outlive processes and are shared across sandboxes of one user: add_key and keyctl say ENOSYS."""
+    code = textwrap.dedent("""
+        import ctypes, platform
+        libc = ctypes.CDLL(None, use_errno=True)
+        add_key, keyctl = {"aarch64": (217, 219)}.get(platform.machine(), (248, 250))
+        added = libc.syscall(add_key, b"user", b"probe", b"x", 1, ctypes.c_long(-3))
+        added_errno = ctypes.get_errno()
+        session = libc.syscall(keyctl, 0, ctypes.c_long(-3), 0)  # KEYCTL_GET_KEYRING_ID of the session keyring
+        print(added, added_errno, session, ctypes.get_errno())
+    """)
+    scratch = tmp_path / "scratch"
+    scratch.mkdir()
+    result = sandbox.run([sys.executable, "-I", "-c", code], scratch=scratch, limits=QUICK)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.decode().split() == ["-1", "38", "-1", "38"]  # ENOSYS, as on a kernel without keys

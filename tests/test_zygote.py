@@ -34,14 +34,6 @@ ctypes.CDLL(None).syscall({93 if _platform.machine() == "aarch64" else 60}, 0)  
 """
 
 
-_ADD_KEY, _KEYCTL = {"aarch64": (217, 219)}.get(_platform.machine(), (248, 250))
-
-
-def _keys(keyring):
-    """How many keys the keyring (-3 the session's, -4 the user's) holds: KEYCTL_READ gives 4 bytes a key."""
-    return _ctypes.CDLL(None).syscall(_KEYCTL, 11, _ctypes.c_long(keyring), None, 0) // 4
-
-
 def _processes():
     names = []
     for pid in sorted(int(p) for p in _os.listdir("/proc") if p.isdigit()):
@@ -60,9 +52,6 @@ def probe(action):
         _flappy.LEFT_BEHIND = True
         if _ctypes.CDLL(None).shmget(0, 4096, 0o1600) < 0:  # IPC_PRIVATE, IPC_CREAT | 0600
             raise OSError("no shared memory")
-        for keyring in (-3, -4):
-            if _ctypes.CDLL(None).syscall(_ADD_KEY, b"user", b"left-%d" % -keyring, b"x", 1, _ctypes.c_long(keyring)) < 0:
-                raise OSError("no key added")
         for _ in range(500):
             state = open(f"/proc/{undead.pid}/stat").read()
             if _os.path.exists("still-here") and state[state.rindex(")") + 2] == "Z":
@@ -71,6 +60,18 @@ def probe(action):
         raise RuntimeError("the undead process did not come to read as a zombie")
     if action == "renice the zygote":  # settings it would pass on to the next task's worker
         _resource.prlimit(_os.getppid(), _resource.RLIMIT_NOFILE, (777, _resource.getrlimit(_resource.RLIMIT_NOFILE)[1]))
+        return None
+    if action == "be traced":  # by a process of its own, which hides the worker's end from the zygote
+        libc = _ctypes.CDLL(None, use_errno=True)
+        libc.prctl(4, 1, 0, 0, 0)  # PR_SET_DUMPABLE: traceable again
+        worker, attached = _os.getpid(), _os.pipe()
+        if _os.fork() == 0:
+            libc.ptrace(16, worker, None, None)  # PTRACE_ATTACH: the worker stops
+            _os.waitpid(worker, 0)
+            libc.ptrace(7, worker, None, None)  # PTRACE_CONT
+            _os.write(attached[1], b"x")
+            _time.sleep(1000)
+        _os.read(attached[0], 1)
         return None
     if action == "stop the zygote":
         _os.kill(_os.getppid(), _signal.SIGSTOP)
@@ -92,7 +93,7 @@ def probe(action):
     return {"pid": _os.getpid(), "files": sorted(_os.listdir(".")), "left": hasattr(_flappy, "LEFT_BEHIND"),
             "processes": _processes(), "zygote_fds": zygote_fds, "shared_memory": open("/proc/sysvipc/shm").read().splitlines()[1:],
             "cpu_limit": _resource.getrlimit(_resource.RLIMIT_CPU)[0], "tmp": __import__("tempfile").gettempdir(),
-            "cwd": _os.getcwd(), "keys": [_keys(-3), _keys(-4)],
+            "cwd": _os.getcwd(),
             "open_files": _resource.getrlimit(_resource.RLIMIT_NOFILE)[0]}
 '''
 
@@ -127,7 +128,7 @@ def test_each_task_gets_a_fresh_worker_forked_with_nothing_of_the_last_one(hand_
         second.close()
     assert isinstance(second.process, ForkedWorker) and seen["pid"] != seen_first["pid"]
     # No file, process (the one whose first thread ended among them), module state or shared memory of the last task
-    assert seen["files"] == [] and not seen["left"] and seen["shared_memory"] == [] and seen["keys"] == [0, 0], seen
+    assert seen["files"] == [] and not seen["left"] and seen["shared_memory"] == [], seen
     assert seen["processes"] == seen_first["processes"] and "sleep" not in seen["processes"], seen
     # Each its own task's CPU limit, less the zygote's start-up, which a fresh worker spends from its limit
     assert seen_first["cpu_limit"] - seen["cpu_limit"] == 60 - 17 and seen["cpu_limit"] <= 17
@@ -183,3 +184,14 @@ def test_a_zygote_that_cannot_start_leaves_each_task_a_fresh_worker(tmp_path, mo
         assert zygote.arguments(zygote.tasks[0]) == [] and zygote.zygote is None
     finally:
         zygote.close()
+
+
+def test_a_worker_traced_by_its_own_process_is_reaped_and_the_zygote_serves_on(hand_in):
+    with WorkerZygote(120, 600) as zygote:
+        traced = _worker(zygote, hand_in)
+        traced.defs.probe("be traced")
+        traced.close()
+        after = _worker(zygote, hand_in)
+        assert isinstance(after.process, ForkedWorker)  # the zygote reaped it, and forks the next
+        assert "sleep" not in after.defs.probe("look")["processes"]
+        after.close()

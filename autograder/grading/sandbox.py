@@ -55,7 +55,8 @@ What the limits cannot do, stated once here:
   folder's disk with many files, and there is no cap on the number of files.
 * ``cpu_seconds`` counts per process: a sandbox of N processes may use N times it before
   the wall limit ends them all.
-* No seccomp filter: the code may make any system call its unprivileged user may.
+* A seccomp filter refuses only the kernel's key management calls (ENOSYS; see
+  ``_AUDIT_KEY_CALLS``): otherwise the code may make any system call its unprivileged user may.
 * No writable ``/tmp`` or ``/dev/shm``: TMPDIR points at the scratch folder, and
   multiprocessing's semaphores (which need ``/dev/shm``) do not work.
 
@@ -212,8 +213,10 @@ def _command(argv, scratch: Path, read_only: Sequence[Path], limits: Limits, wri
     # No --new-session: Popen's start_new_session already leaves the caller's terminal
     # behind, and this way the PID namespace's first process stays in bwrap's process
     # group, so that kill() reaches it even before it has set up --die-with-parent.
-    cmd = [bwrap, "--die-with-parent", "--unshare-pid", "--unshare-net", "--unshare-ipc",
-           "--unshare-uts", "--unshare-cgroup-try", "--hostname", "sandbox"]
+    # Through a launcher (trusted, outside the sandbox) that hands bwrap the seccomp filter on a file descriptor.
+    cmd = [sys.executable, "-I", "-S", "-c", _WITH_SECCOMP, _seccomp_filter().hex(), bwrap, "--die-with-parent",
+           "--unshare-pid", "--unshare-net", "--unshare-ipc", "--unshare-uts", "--unshare-cgroup-try",
+           "--hostname", "sandbox"]
     if not root:
         cmd += ["--unshare-user", "--disable-userns", "--uid", str(UID), "--gid", str(GID)]
 
@@ -267,23 +270,65 @@ def _command(argv, scratch: Path, read_only: Sequence[Path], limits: Limits, wri
     # parent kills at wall_seconds; `timeout` is the backstop for a parent that died first
     # (when the command ends, the rest of the sandbox goes with it).
     cmd += [_tool("prlimit"), f"--as={limits.memory_bytes}", f"--cpu={limits.cpu_seconds}:{limits.cpu_seconds + 1}",
-            f"--nproc={limits.processes}", f"--fsize={limits.file_bytes}", "--core=0", "--",
-            sys.executable, "-I", "-S", "-c", _OWN_KEYRING]
+            f"--nproc={limits.processes}", f"--fsize={limits.file_bytes}", "--core=0", "--"]
     if backstop:
         cmd += [_tool("timeout"), "--signal=KILL", f"{limits.wall_seconds + BACKSTOP_SECONDS:.3f}"]
     return cmd + [os.fspath(a) for a in argv]
 
 
-# Run first in every sandbox, then exec'ing the command: a session keyring of its own. Without it the code would
-# share the caller's (a systemd service's, a login's) with every other sandbox: a channel between students, and
-# into the grader. Where the kernel refuses keyrings altogether (a container's seccomp), there is none to share.
-_OWN_KEYRING = (
-    "import ctypes, errno, os, platform, sys\n"
-    "keyctl = {'x86_64': 250, 'aarch64': 219}.get(platform.machine())\n"
-    "libc = ctypes.CDLL(None, use_errno=True)\n"
-    "if keyctl and libc.syscall(keyctl, 1, None) < 0 and ctypes.get_errno() not in (errno.ENOSYS, errno.EPERM):\n"
-    "    sys.exit('the sandbox could not make a keyring of its own: ' + os.strerror(ctypes.get_errno()))\n"
-    "os.execv(sys.argv[1], sys.argv[1:])\n")
+# The kernel's key management system calls, refused (ENOSYS, as on a kernel without keys) by the seccomp filter
+# of every sandbox: keyrings outlive processes and are shared by a user's processes across sandboxes (a
+# service's session keyring, the per-user and persistent keyrings of uid 65534, a key quota that one student
+# could fill for all), so they would be a channel between students and into the grader. Per audit
+# architecture: the numbers of add_key, request_key and keyctl.
+_AUDIT_KEY_CALLS = {
+    0xC000003E: (248, 249, 250),  # x86_64 (and its x32 ABI: the same numbers with bit 30 set)
+    0x40000003: (286, 287, 288),  # i386
+    0xC00000B7: (217, 218, 219),  # aarch64
+    0x40000028: (309, 310, 311),  # arm
+}
+_X32_BIT = 0x40000000
+
+
+@functools.lru_cache(maxsize=None)
+def _seccomp_filter() -> bytes:
+    """A classic BPF program for bwrap's --seccomp: ENOSYS for the key calls of every architecture, else allow."""
+    import struct
+
+    load, jump_equal, ret, bit_and = 0x20, 0x15, 0x06, 0x54  # BPF_LD|W|ABS, JMP|JEQ|K, RET|K, ALU|AND|K
+    allow, refuse = 0x7FFF0000, 0x00050000 | 38  # SECCOMP_RET_ALLOW, SECCOMP_RET_ERRNO | ENOSYS
+    blocks = []
+    for arch, calls in _AUDIT_KEY_CALLS.items():
+        block = [(load, 0, 0, 0)]  # the call's number (seccomp_data.nr)
+        if arch == 0xC000003E:
+            block.append((bit_and, 0, 0, 0xFFFFFFFF ^ _X32_BIT))
+        block += [(jump_equal, None, 0, call) for call in calls] + [(ret, 0, 0, allow)]
+        blocks.append((arch, block))
+    program = []
+    for index, (arch, block) in enumerate(blocks):
+        program.append((load, 0, 0, 4))  # seccomp_data.arch
+        program.append((jump_equal, 0, len(block), arch))  # another architecture: the next block
+        program += block
+    program.append((ret, 0, 0, allow))
+    program.append((ret, 0, 0, refuse))
+    refuse_at = len(program) - 1
+    code = b""
+    for at, (op, true, false, value) in enumerate(program):
+        if true is None:  # a key call: jump to the refusal
+            true = refuse_at - at - 1
+        code += struct.pack("=HBBI", op, true, false, value)
+    return code
+
+
+# Run outside the sandbox, as the caller: the filter (hex, argv[1]) into a memory file, then exec bwrap with
+# --seccomp on it. bwrap installs it in the sandbox before the command runs, and the code cannot remove it.
+_WITH_SECCOMP = (
+    "import os, sys\n"
+    "fd = os.memfd_create('seccomp', 0)\n"
+    "os.write(fd, bytes.fromhex(sys.argv[1]))\n"
+    "os.lseek(fd, 0, 0)\n"
+    "os.set_inheritable(fd, True)\n"
+    "os.execv(sys.argv[2], [sys.argv[2], '--seccomp', str(fd), *sys.argv[3:]])\n")
 
 
 def _environment(scratch: Path, pythonpath: Sequence[Path], env: Mapping[str, str] | None) -> dict[str, str]:

@@ -15,7 +15,7 @@ Each child is a task's worker as a freshly started one would be:
   semaphores removed and the scratch folder (and any other folder the sandbox may write)
   emptied before it is forked and again after it ends, so nothing of one task's run
   reaches the next; POSIX message queues, which could not be found again, are refused it
-  (``RLIMIT_MSGQUEUE`` 0);
+  (``RLIMIT_MSGQUEUE`` 0), as keyrings are refused every sandbox (its seccomp filter);
 * the CPU time of a fresh worker: its task's limit less what the zygote's own start-up
   took, which a fresh worker spends from its limit;
 * the random state, modules and settings of the zygote right after its start-up, which
@@ -70,9 +70,6 @@ OTHER_PLACES = ("/", "/dev", "/dev/shm", "/dev/mqueue", "/tmp", "/etc", "/run", 
 _SYSV = {"shm": "shmctl", "msg": "msgctl", "sem": "semctl"}  # /proc/sysvipc/NAME, removed with NAME's IPC_RMID
 _IPC_RMID = 0
 _PR_SET_DUMPABLE, _PR_SET_CHILD_SUBREAPER = 4, 36
-_KEYCTL = {"x86_64": 250, "aarch64": 219}.get(platform.machine())  # the keyctl system call's number
-_KEYCTL_JOIN_SESSION_KEYRING, _KEYCTL_CLEAR = 1, 7
-_USER_KEYRINGS = (-4, -5)  # KEY_SPEC_USER_KEYRING, KEY_SPEC_USER_SESSION_KEYRING: the sandbox user's, kept by its namespace
 _IOPRIO_GET = {"x86_64": 252, "aarch64": 31}.get(platform.machine())
 
 
@@ -149,7 +146,7 @@ def _one_task(listener, connection, places: dict, start_up: int, serve, libc) ->
         pass
     if status is None:
         os.kill(pid, signal.SIGKILL)
-        status = os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1])
+        status = _reaped(pid)
     if not _sweep():
         return False  # its processes outlive the sweep: ending the sandbox ends them
     try:
@@ -173,8 +170,6 @@ def _become_the_worker(listener, connection, stream: int, cpu_seconds: int, memo
         resource.setrlimit(resource.RLIMIT_CPU, (cpu_seconds, cpu_seconds + 1))
         resource.setrlimit(resource.RLIMIT_AS, (memory_bytes, memory_bytes))
         resource.setrlimit(resource.RLIMIT_MSGQUEUE, (0, 0))
-        if _KEYCTL and ctypes.CDLL(None).syscall(_KEYCTL, _KEYCTL_JOIN_SESSION_KEYRING, None) < 0:
-            raise OSError("no session keyring of its own")  # this task's worker ends; the harness says so
         os.dup2(stream, 0)
         os.dup2(stream, 1)
         os.close(stream)
@@ -198,12 +193,33 @@ def _until_it_ends(pid: int, connection) -> int | None:
         while True:
             ready, _, _ = select.select([pidfd, connection], [], [], 1.0)
             if pidfd in ready:
-                return os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1])
+                return _reaped(pid)
             if ready:
                 return None  # "kill", or the harness's end: either way the task is over
             _reap_orphans(pid)
     finally:
         os.close(pidfd)
+
+
+def _reaped(worker: int) -> int:
+    """The ended worker's exit status. A process of the task that traces it hides it from this one until it lets
+    go, so every other process of the sandbox is killed until the worker can be reaped."""
+    for _ in range(SWEEP_ROUNDS):
+        done, status = os.waitpid(worker, os.WNOHANG)
+        if done:
+            return os.waitstatus_to_exitcode(status)
+        _kill_the_others(_ancestors() | {worker})
+        time.sleep(0.005)
+    raise ChildProcessError(f"the worker {worker} could not be reaped")  # the zygote ends, and its sandbox
+
+
+def _kill_the_others(kept: set[int]) -> None:
+    for pid in (int(name) for name in os.listdir("/proc") if name.isdigit()):
+        if pid not in kept:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except OSError:
+                pass
 
 
 def _reap_orphans(worker: int) -> None:
@@ -255,12 +271,7 @@ def _sweep() -> bool:
     """
     kept = _ancestors()
     for _ in range(SWEEP_ROUNDS):
-        for pid in (int(name) for name in os.listdir("/proc") if name.isdigit()):
-            if pid not in kept:
-                try:
-                    os.kill(pid, signal.SIGKILL)
-                except OSError:
-                    pass
+        _kill_the_others(kept)
         try:
             while os.waitpid(-1, os.WNOHANG)[0]:
                 pass
@@ -275,6 +286,8 @@ def _settings(libc) -> tuple:
     limits = tuple(resource.getrlimit(getattr(resource, name)) for name in sorted(dir(resource))
                    if name.startswith("RLIMIT_"))
     io_priority = libc.syscall(_IOPRIO_GET, 1, 0) if _IOPRIO_GET else None  # IOPRIO_WHO_PROCESS, itself
+    if io_priority is not None and io_priority >> 13 == 0:
+        io_priority = 0  # no class set: older kernels say level 4 until the first block I/O, 0 after
     return (limits, os.getpriority(os.PRIO_PROCESS, 0), frozenset(os.sched_getaffinity(0)),
             os.sched_getscheduler(0), os.sched_getparam(0).sched_priority, io_priority)
 
@@ -310,9 +323,6 @@ def _clean(places: dict, libc) -> bool:
     """
     if not _sweep():
         return False
-    if _KEYCTL:
-        for keyring in _USER_KEYRINGS:
-            libc.syscall(_KEYCTL, _KEYCTL_CLEAR, ctypes.c_long(keyring))
     for kind, remove in _SYSV.items():
         for ident in _sysv_ids(kind):
             getattr(libc, remove)(ident, *((0,) if kind == "sem" else ()), _IPC_RMID, None)
