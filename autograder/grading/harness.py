@@ -33,9 +33,11 @@ import os
 import resource
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
+import threading
 from dataclasses import asdict
 from pathlib import Path
 
@@ -233,8 +235,6 @@ class WorkerZygote:
     """
 
     def __init__(self, cpu_seconds: int, wall_seconds: float, threads: int = 1):
-        import socket
-
         self._folder = Path(tempfile.mkdtemp(prefix="zygote-"))
         self._scratch = self._folder / "scratch"
         self._scratch.mkdir()
@@ -306,9 +306,6 @@ class ForkedWorker:
     output_exceeded = False  # the worker's output goes nowhere: the zygote's sandbox bounds it
 
     def __init__(self, path: str, identity: str, cpu_seconds: int, wall_seconds: float):
-        import socket
-        import threading
-
         self.returncode = self.pid = self.stdin = self.stdout = self._replies = None
         self.timed_out = False
         self._wall_seconds = wall_seconds
@@ -332,8 +329,6 @@ class ForkedWorker:
 
     def forked(self) -> None:
         """Wait for the zygote's word that the worker runs; then the streams and the wall limit are on."""
-        import threading
-
         try:
             self._replies = self._control.makefile("rb")
             started = json.loads(self._replies.readline(4096) or b"null")
@@ -395,9 +390,6 @@ class ForkedWorker:
 
     def kill(self) -> None:
         """Tell the zygote to kill the worker; kill the zygote's sandbox where it has not within ZYGOTE_KILL_SECONDS."""
-        import socket
-        import threading
-
         try:
             self._control.sendall(b"kill\n")
         except OSError:

@@ -22,9 +22,10 @@ One job: start a command so that it
   to a bounded buffer.
 
 How: ``bwrap`` (bubblewrap, Debian package ``bubblewrap``, 0.8 or later) builds the
-namespaces and the filesystem view; ``setpriv``, ``prlimit`` (util-linux) and ``timeout``
-(coreutils), on every Debian, drop to the unprivileged user, set the limits and stand
-guard inside it. Two cases:
+namespaces and the filesystem view and installs the seccomp filter, which a small Python
+launcher of the caller's hands it on a file descriptor; ``setpriv``, ``prlimit``
+(util-linux) and ``timeout`` (coreutils), on every Debian, drop to the unprivileged user,
+set the limits and stand guard inside it. Two cases:
 
 * caller is root: ``bwrap`` runs with root's privileges, so it can show paths that only
   root can reach (here the interpreter lives under ``/root``, mode 0700); inside,
@@ -281,8 +282,9 @@ def _command(argv, scratch: Path, read_only: Sequence[Path], limits: Limits, wri
 # service's session keyring, the per-user and persistent keyrings of uid 65534, a key quota that one student
 # could fill for all), so they would be a channel between students and into the grader. Per audit
 # architecture: the numbers of add_key, request_key and keyctl.
+_AUDIT_ARCH_X86_64 = 0xC000003E
 _AUDIT_KEY_CALLS = {
-    0xC000003E: (248, 249, 250),  # x86_64 (and its x32 ABI: the same numbers with bit 30 set)
+    _AUDIT_ARCH_X86_64: (248, 249, 250),  # and its x32 ABI: the same numbers with bit 30 set
     0x40000003: (286, 287, 288),  # i386
     0xC00000B7: (217, 218, 219),  # aarch64
     0x40000028: (309, 310, 311),  # arm
@@ -297,17 +299,14 @@ def _seccomp_filter() -> bytes:
 
     load, jump_equal, ret, bit_and = 0x20, 0x15, 0x06, 0x54  # BPF_LD|W|ABS, JMP|JEQ|K, RET|K, ALU|AND|K
     allow, refuse = 0x7FFF0000, 0x00050000 | 38  # SECCOMP_RET_ALLOW, SECCOMP_RET_ERRNO | ENOSYS
-    blocks = []
+    program = []
     for arch, calls in _AUDIT_KEY_CALLS.items():
         block = [(load, 0, 0, 0)]  # the call's number (seccomp_data.nr)
-        if arch == 0xC000003E:
+        if arch == _AUDIT_ARCH_X86_64:
             block.append((bit_and, 0, 0, 0xFFFFFFFF ^ _X32_BIT))
         block += [(jump_equal, None, 0, call) for call in calls] + [(ret, 0, 0, allow)]
-        blocks.append((arch, block))
-    program = []
-    for index, (arch, block) in enumerate(blocks):
         program.append((load, 0, 0, 4))  # seccomp_data.arch
-        program.append((jump_equal, 0, len(block), arch))  # another architecture: the next block
+        program.append((jump_equal, 0, len(block), arch))  # another architecture: on to its block
         program += block
     program.append((ret, 0, 0, allow))
     program.append((ret, 0, 0, refuse))

@@ -140,11 +140,10 @@ def _prepare(threads: int) -> None:
     import flappy.notebook_loader  # noqa: F401
 
 
-def _serve_the_harness() -> int:
-    """Answer the harness on stdin and stdout until it closes the pipe: grading is over."""
+def _serve_the_harness(reader, writer) -> int:
+    """Answer the harness on the protocol's streams until it closes the pipe: grading is over."""
     from autograder.grading.protocol import Endpoint
 
-    reader, writer = _take_the_streams()
     worker = Worker(Path.cwd())
     endpoint = Endpoint(reader, writer, worker.serve, student_side=True)
     worker.endpoint = endpoint
@@ -163,12 +162,14 @@ def main(argv=None) -> int:
     if args.zygote is not None:
         from autograder.grading.zygote import serve_as_zygote
 
-        return serve_as_zygote(args.zygote, args.backstop, lambda: _prepare(args.threads), _serve_the_harness)
+        return serve_as_zygote(args.zygote, args.backstop, lambda: _prepare(args.threads),
+                               lambda: _serve_the_harness(*_take_the_streams()))
+    streams = _take_the_streams()  # first: nothing printed from here on reaches the harness's pipe
     # Chosen (and cached) now, while the scratch folder is empty: torch asks for it lazily,
     # and a student's disk filler must not make the student's own correct code fail.
     tempfile.gettempdir()
     _prepare(args.threads)
-    return _serve_the_harness()
+    return _serve_the_harness(*streams)
 
 
 if __name__ == "__main__":
