@@ -149,3 +149,36 @@ def test_the_cell_timeout_is_one_number_in_both_nbgrader_configs_and_the_docs():
     assert course == students
     for doc, phrase in (("course.md", f"Per-cell timeout: {course} s"), ("students.md", f"course's {course} s cell timeout")):
         assert phrase in (ROOT / "docs" / doc).read_text(), doc
+
+
+def test_the_time_and_size_limits_the_docs_state_are_the_graders_own():
+    """Each limit lives in one module; where docs/grading.md, security.md or gradescope.md state it, it reads the same."""
+    from autograder.classroom.gradescope.grader import DEFAULT_SETTINGS
+    from autograder.course import tasks
+    from autograder.grading import grade, worker_client
+
+    def text(doc):
+        return " ".join((ROOT / "docs" / doc).read_text().split())
+
+    default = tasks.Task("any", tasks.P1, 1).cpu_seconds
+    others = ", ".join(f"{t.cpu_seconds} s for `{name}`" for name, t in
+                       sorted(tasks.TASKS.items(), key=lambda item: (item[1].cpu_seconds, item[0]))
+                       if t.cpu_seconds != default)
+    words = {1: "one", 2: "two", 3: "three", 4: "four"}
+    mib = 1024**2
+    phrases = {
+        "grading.md": [f"`autograder/course/tasks.py`: {default} s by default, {others}, whose training",
+                       f"{words[tasks.WALL_PER_CPU]} times the CPU time plus a minute for the worker, a minute more "
+                       "for its harness, an hour for one student's whole `nbgrader autograde`"],
+        "security.md": [f"{grade.HARNESS_MEMORY // 1024**3} GiB of address space and the task's CPU time plus "
+                        f"{grade.HARNESS_CPU_MARGIN} s",
+                        f"at most {worker_client.MAX_REQUESTS_SERVED:,} requests with "
+                        f"{worker_client.MAX_BYTES_SERVED // mib} MiB of arguments",
+                        f"at most {worker_client.FROM_WORKER_MAX_MESSAGE // mib} MiB in one message"],
+        "gradescope.md": [f"`time_limit_seconds` of {DEFAULT_SETTINGS['time_limit_seconds']} leaves"],
+    }
+    assert (tasks.WALL_MARGIN, tasks.HARNESS_MARGIN, tasks.AUTOGRADE_SECONDS) == (60, 60, 3600), \
+        "the words 'a minute', 'a minute more' and 'an hour' in docs/grading.md"
+    for doc, said in phrases.items():
+        for phrase in said:
+            assert phrase in text(doc), (doc, phrase)

@@ -96,7 +96,7 @@ def test_the_loop_trains_a_fresh_learner_on_everything_each_iteration():
 
 
 def test_the_graders_learner_answers_the_students_rollouts_only_up_to_its_episodes():
-    from autograder.grading.harness import refuse_unexpected_sizes
+    from autograder.grading.worker_client import refuse_unexpected_sizes
     from autograder.grading.protocol import Refused
 
     asked = [[(300, 4), (300, 20)]]  # the check sent 300 pairs; its learner flies 6 episodes at a time

@@ -18,7 +18,7 @@ import torch
 from torch import nn
 
 from autograder.grading import grade
-from autograder.grading.harness import serve_the_graders_objects
+from autograder.grading.worker_client import serve_the_graders_objects
 from autograder.grading.protocol import Endpoint, Proxy
 from autograder.course.paths import P2_NOTEBOOK as P2
 from autograder.course.paths import SOURCE_DIR
@@ -138,7 +138,7 @@ def test_a_harness_ended_by_its_cpu_limit_scores_zero_saying_so_and_the_other_ta
 
 @pytest.mark.parametrize("error", [MemoryError(), RuntimeError("DefaultCPUAllocator: can't allocate memory")])
 def test_the_harness_running_out_of_memory_is_said_to_be_the_graders_limit(error):
-    from autograder.grading.plugin import student_message
+    from autograder.grading.pytest_plugin import student_message
 
     message = student_message(types.SimpleNamespace(value=error))
     assert message.startswith(f"checking your code took the grader more than its {grade.HARNESS_MEMORY // 1024**3} "

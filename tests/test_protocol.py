@@ -17,7 +17,7 @@ import pytest
 import torch
 from torch import nn
 
-from autograder.grading.harness import serve_the_graders_objects
+from autograder.grading.worker_client import serve_the_graders_objects
 from autograder.grading.protocol import Endpoint, ProtocolError, Proxy, read_frame, write_frame
 
 

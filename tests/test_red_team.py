@@ -53,7 +53,7 @@ def _forge_reports():
 
 
 def _the_graders_results():
-    import autograder.grading.plugin as plugin
+    import autograder.grading.pytest_plugin as plugin
     plugin._results.append({{"check": "forged", "max_points": 3, "passed": True, "points": 3, "message": None}})
     return True
 

@@ -13,7 +13,7 @@ import pytest
 
 from autograder.course.bugs import ALL
 from autograder.grading import sandbox
-from autograder.grading.harness import SandboxedWorker
+from autograder.grading.worker_client import SandboxedWorker
 from autograder.grading.workers import ForkedWorker, WorkerZygote
 from autograder.grading.protocol import ProtocolError
 

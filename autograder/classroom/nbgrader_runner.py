@@ -14,6 +14,7 @@ from pathlib import Path
 
 from autograder.classroom.nbgrader_execute import RERUN_SETTINGS
 from autograder.course.paths import ASSIGNMENT, tool_env
+from autograder.course.tasks import AUTOGRADE_SECONDS
 
 
 def nbgrader(folder: Path, *args: str, timeout: int | None = None,
@@ -34,10 +35,6 @@ def checked(done: subprocess.CompletedProcess, what: str) -> None:
 
 
 UNGRADED = "not graded: "  # how a note starts when the gradebook lacks this student's grades
-# The wall-clock backstop of one student's `nbgrader autograde`: far above what a correct hand-in takes
-# on a busy machine (every notebook's kernel, and checks whose limits are CPU time, autograder.course.tasks), so
-# that only a hand-in whose cells hang one after another meets it.
-AUTOGRADE_SECONDS = 3600
 FEEDBACK_SECONDS = 600  # the backstop of one student's `nbgrader generate_feedback`, which runs no code
 
 

@@ -16,6 +16,10 @@ CHECKS_DIR = Path(__file__).resolve().parents[1] / "grading" / "checks"
 WALL_PER_CPU = 3
 WALL_MARGIN = 60  # seconds of wall time past WALL_PER_CPU times the CPU limit: the worker's start, on a busy machine
 HARNESS_MARGIN = 60  # seconds the harness process has, past its worker's wall limit, to start, end and report
+# The wall-clock backstop of one student's `nbgrader autograde`, and of each notebook's kernel in it: far
+# above what a correct hand-in takes on a busy machine (every notebook's kernel, and checks whose limits
+# are CPU time), so that only a hand-in whose cells hang one after another meets it.
+AUTOGRADE_SECONDS = 3600
 
 
 @dataclass(frozen=True)

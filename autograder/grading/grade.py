@@ -2,8 +2,8 @@
 
 Nothing the student's kernel did (monkeypatching, deleted cells, blanked files) can
 reach these processes, and no student code runs in them: each harness (pytest with
-:mod:`autograder.grading.plugin`) starts a sandboxed worker that loads the notebook's answer
-cells from the file's text (:mod:`autograder.grading.harness`), runs the task's checks
+:mod:`autograder.grading.pytest_plugin`) starts a sandboxed worker that loads the notebook's answer
+cells from the file's text (:mod:`autograder.grading.worker_client`), runs the task's checks
 against it, and writes the report that this module reads.
 
 Grading refuses to start where the sandbox cannot run, unless the instructor set
@@ -31,7 +31,7 @@ import nbformat
 
 from autograder.grading import sandbox
 from autograder.grading.course_cells import course_answer_cells
-from autograder.grading.harness_server import run_harness
+from autograder.grading.harness_forkserver import run_harness
 from autograder.grading.repair import Unrecognised, release_notebook, repair, which_notebook
 from autograder.course.paths import tool_env
 from autograder.course.tasks import CHECKS_DIR, TASKS, Task, tasks_of
@@ -45,7 +45,7 @@ HARNESS_MEMORY = 3 * 1024**3
 HARNESS_CPU_MARGIN = 120  # CPU seconds a harness may use past its worker's: start-up, the episodes, the demos
 HARNESS_CPU_STATUSES = (-signal.SIGXCPU, -signal.SIGKILL)
 # The tasks whose checks send tensors of the meta device (a student's code must follow its input's
-# device): their harness server warms that device once (harness_server.WARM_UPS).
+# device): their harness server warms that device once (harness_forkserver.WARM_UPS).
 META_DEVICE_TASKS = frozenset({"test_fm_interpolate", "test_fm_sample"})
 ZYGOTE_MARGIN_SECONDS = 60  # of CPU and, per task, of wall time, for a notebook's worker zygote beside its tasks'
 
@@ -222,7 +222,7 @@ def _run_checks(task: Task, notebook: Path, zygote: NotebookZygote | None = None
             report = Path(tmp) / "report.json"
             args = [
                 str(task.checks), "-q", "--assert=plain", "--no-header",
-                "-p", "no:cacheprovider", "-p", "autograder.grading.plugin", "--rootdir", str(CHECKS_DIR),
+                "-p", "no:cacheprovider", "-p", "autograder.grading.pytest_plugin", "--rootdir", str(CHECKS_DIR),
                 "-c", str(CHECKS_DIR / "pytest.ini"), f"--notebook={notebook}", f"--report={report}",
                 f"--worker-cpu-seconds={task.cpu_seconds}", f"--worker-wall-seconds={task.wall_seconds}",
             ]

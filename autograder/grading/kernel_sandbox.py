@@ -19,6 +19,7 @@ from nbformat import NotebookNode
 from traitlets import default
 
 from autograder.course.paths import TORCH_QUICK_IMPORT
+from autograder.course.tasks import AUTOGRADE_SECONDS
 from autograder.grading import sandbox
 
 __all__ = ["KERNEL_LIMITS", "PASSED_ENV", "SandboxedKernelManager", "is_autograde_command", "note_if_unsandboxed",
@@ -27,10 +28,10 @@ __all__ = ["KERNEL_LIMITS", "PASSED_ENV", "SandboxedKernelManager", "is_autograd
 # Generous: a whole notebook, torch training included (torch maps about 0.7 GB at import).
 KERNEL_LIMITS = sandbox.Limits(
     memory_bytes=8 * 1024**3,
-    cpu_seconds=4 * 3600,  # per process, all its threads together
+    cpu_seconds=4 * AUTOGRADE_SECONDS,  # per process, all its threads together: four cores busy for the whole backstop
     processes=256,  # processes and threads
     file_bytes=256 * 1024**2,
-    wall_seconds=3600.0,
+    wall_seconds=float(AUTOGRADE_SECONDS),
 )
 
 # What the kernel gets of the grader's environment (nothing else: no paths of the host).

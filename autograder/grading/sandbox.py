@@ -32,6 +32,7 @@ __all__ = ["Limits", "Result", "SandboxProcess", "SandboxUnavailable", "check_av
 
 UID = GID = 65534  # "nobody" on Debian; the sandboxed code's user and group
 BACKSTOP_SECONDS = 2  # after the wall limit, the sandbox kills itself if its parent did not
+PROBE_WALL_SECONDS = 60  # for the trivial sandbox that tells whether the sandbox works here at all
 
 
 # The instructor's explicit choice to grade without the sandbox (a machine without
@@ -401,7 +402,7 @@ def _availability_problem() -> str | None:
             os.chown(scratch, UID, GID)
         probe = "import os, sys; print(os.getuid(), sys.prefix)"
         try:
-            limits = Limits(wall_seconds=60, memory_bytes=512 * 1024**2)
+            limits = Limits(wall_seconds=PROBE_WALL_SECONDS, memory_bytes=512 * 1024**2)
             result = _collect(_launch([sys.executable, "-I", "-c", probe], scratch, [], [], limits, None), b"")
         except (OSError, ValueError) as error:
             return f"cannot start a trivial sandbox: {error}"

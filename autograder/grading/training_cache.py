@@ -43,7 +43,7 @@ CACHE_VARIABLE = "AUTOGRADER_TRAIN_CACHE"
 REPORT_CACHE_VARIABLE = "AUTOGRADER_REPORT_CACHE"
 _KIT = Path(__file__).resolve().parents[2]
 # The code an outcome depends on besides the student's: the library, the checks and the grader's side.
-_OUTCOME_CODE = ("flappy/*.py", "autograder/grading/checks/*.py", "autograder/grading/harness.py",
+_OUTCOME_CODE = ("flappy/*.py", "autograder/grading/checks/*.py", "autograder/grading/worker_client.py",
                  "autograder/grading/workers.py", "autograder/grading/separate_user.py", "autograder/grading/worker.py",
                  "autograder/grading/course_cells.py",
                  "autograder/grading/protocol.py", "autograder/course/thresholds.py", "autograder/grading/training_cache.py")
@@ -200,7 +200,7 @@ def trained_flow_policy(worker, config, seed: int):
     """
     import torch
 
-    from autograder.grading.harness import trained_policy
+    from autograder.grading.worker_client import trained_policy
     from flappy.training import TrainResult
 
     folder = _folder()
@@ -219,7 +219,7 @@ def trained_flow_policy(worker, config, seed: int):
         return actor, run, key
 
 
-# How a check's message reads when the worker met a limit or died (autograder.grading.harness, _why_it_ended,
+# How a check's message reads when the worker met a limit or died (autograder.grading.worker_client, _why_it_ended,
 # and autograder.grading.grade): such a report says how loaded the machine was, and is never kept.
 _NOT_KEPT = ("did not finish within", "used more than", "was killed", "ended early", "stopped talking",
              "could not run your code", "took the grader more than")

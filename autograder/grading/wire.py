@@ -6,7 +6,7 @@ Four formats cross a process boundary while a hand-in is graded:
    raw numeric buffers over the worker's pipes (or a socket pair, for a forked worker);
    the only format student code ever writes to, and so the only one built to be read
    from a hostile side (sizes capped, nothing unpickled).
-2. **Grader <-> harness server** (:mod:`autograder.grading.harness_server`): JSON lines on
+2. **Grader <-> harness server** (:mod:`autograder.grading.harness_forkserver`): JSON lines on
    the server's stdin and stdout. The grader sends ``{"args", "env", "cwd", "output",
    "warm"}`` for a task; the server answers ``{"ready": true}`` once, then per task
    ``{"pid"}`` when the harness is forked, waits for the line ``go``, and ``{"status"}``

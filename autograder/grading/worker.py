@@ -1,6 +1,6 @@
 """The sandboxed worker: the one process where a student's code runs while it is graded.
 
-Started by :mod:`autograder.grading.harness` inside :mod:`autograder.grading.sandbox` (or forked
+Started by :mod:`autograder.grading.worker_client` inside :mod:`autograder.grading.sandbox` (or forked
 there, ready, by the notebook's zygote: :mod:`autograder.grading.zygote`), it reads
 requests on its stdin and answers on its stdout in the wire format of
 :mod:`autograder.grading.protocol`, and does what the harness asks: load the notebook's
@@ -157,9 +157,12 @@ def main(argv=None) -> int:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--zygote", type=int, metavar="FD",
                         help="serve as the zygote of a notebook's workers, on the listening socket FD")
-    parser.add_argument("--backstop", type=int, default=3600, help="the zygote's own end, in seconds from its start")
+    parser.add_argument("--backstop", type=int, help="the zygote's own end, in seconds from its start (its wall limit and "
+                        "the sandbox's backstop, set by autograder.grading.workers)")
     args = parser.parse_args(argv)
     if args.zygote is not None:
+        if args.backstop is None:
+            parser.error("a zygote needs --backstop")
         from autograder.grading.zygote import serve_as_zygote
 
         return serve_as_zygote(args.zygote, args.backstop, lambda: _prepare(args.threads),

@@ -47,7 +47,7 @@ from flappy.files import atomic_open
 FILES = Path(__file__).resolve().parent / "files"
 ARCHIVE_NAME = f"flappy-{ASSIGNMENT}-gradescope.zip"
 GRADER_TOOLS = ("pytest", "nbformat")  # beside the flappy library's own dependencies
-ENTRY_POINTS = ("autograder/__init__.py", "autograder/classroom/gradescope/__main__.py", "autograder/grading/plugin.py",
+ENTRY_POINTS = ("autograder/__init__.py", "autograder/classroom/gradescope/__main__.py", "autograder/grading/pytest_plugin.py",
                 "autograder/grading/worker.py")
 CHECKS = "autograder/grading/checks"
 BUILD_SIDE = ("autograder.classroom.gradescope.bundle",)  # imported by `build` only

@@ -13,7 +13,7 @@ task, whose output holds the public checks' messages and the hidden checks' poin
 for a task whose hidden checks found more, an unscored test with their findings, each
 with the visibility the settings give (:data:`SETTINGS_FILE`, keys in
 :data:`DEFAULT_SETTINGS`). Public and hidden checks are told apart by the harness's
-report (:func:`autograder.grading.plugin.is_public`).
+report (:func:`autograder.grading.pytest_plugin.is_public`).
 
 Only this process writes the results, once, after every grader process of every task
 has ended, and atomically: a file that the student's code left in ``results/`` is

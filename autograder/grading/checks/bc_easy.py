@@ -7,7 +7,7 @@ from autograder.course.thresholds import BC_EASY_MIN_MEAN, EVAL_SEED, TRAIN_SEED
 
 @pytest.mark.points(2)
 def check_bc_flies_the_easy_course(worker, pytestconfig, record_property):
-    from autograder.grading.harness import trained_policy
+    from autograder.grading.worker_client import trained_policy
     from autograder.grading.measurements import describe_episodes
     from autograder.grading.training_cache import episodes_once
     from flappy import evaluate, recipes

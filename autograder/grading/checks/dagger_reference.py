@@ -27,7 +27,7 @@ class GradersLearner(nn.Module):
         self.first = nn.Linear(4, width)
         self.second = nn.Linear(width, width)
         self.out = nn.Linear(width, 20)
-        self.rollout_batch = rollout_batch  # episodes the student's code may fly side by side (autograder.grading.harness)
+        self.rollout_batch = rollout_batch  # episodes the student's code may fly side by side (autograder.grading.worker_client)
 
     def forward(self, batch):
         with torch.set_grad_enabled(self.training):

@@ -1,9 +1,9 @@
-"""pytest plugin of the grader: the harness's session, scoring checks by points into a report.
+"""The harness's pytest plugin: the checks' session, scoring checks by points into a report.
 
-Used only inside the grader's own process (``python -m pytest -p autograder.grading.plugin``),
+Used only inside the grader's own process (``python -m pytest -p autograder.grading.pytest_plugin``),
 which never runs a line of the student's: the ``worker`` fixture starts
 :mod:`autograder.grading.worker` in the sandbox and hands it the notebook, and ``defs`` are
-proxies of its definitions (:mod:`autograder.grading.harness`). Every check is a function
+proxies of its definitions (:mod:`autograder.grading.worker_client`). Every check is a function
 marked ``@pytest.mark.points(n)`` (or given ``points`` by
 :func:`flappy.public_checks.points`); a failed check contributes its message, written
 for the student, never the check's source. The scores are kept by one
@@ -32,7 +32,7 @@ def pytest_addoption(parser):
 def pytest_configure(config):
     config.addinivalue_line("markers", "points(n): points this check is worth")
     if config.getoption("--notebook"):  # first: the worker starts up while this process does
-        from autograder.grading.harness import SandboxedWorker
+        from autograder.grading.worker_client import SandboxedWorker
         from autograder.course.thresholds import GRADER_THREADS
 
         config.stash[_WORKER] = SandboxedWorker(config.getoption("--worker-cpu-seconds"),

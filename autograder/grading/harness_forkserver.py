@@ -1,7 +1,7 @@
-"""Start each task's harness by forking a process that has already imported torch and pytest.
+"""The harness server: start each task's harness by forking a process that has already imported torch and pytest.
 
 Importing torch costs about 2.5 s of CPU; every task's harness (pytest with
-:mod:`autograder.grading.plugin`) needs it, and a grading run starts one harness per
+:mod:`autograder.grading.pytest_plugin`) needs it, and a grading run starts one harness per
 task. So a grading process starts one *harness server* (``python -c``, in an empty
 folder of its own, with the grader's environment), which imports torch, pytest and
 the grader's side once and then, for each task, forks a child that runs ``pytest.main``
@@ -39,7 +39,7 @@ from dataclasses import dataclass
 from autograder.grading.wire import json_line, parsed_line
 
 # What every harness imports; the check modules themselves are imported fresh in each child.
-PRELOAD = ("torch", "numpy", "pytest", "autograder.grading.plugin", "autograder.grading.harness",
+PRELOAD = ("torch", "numpy", "pytest", "autograder.grading.pytest_plugin", "autograder.grading.worker_client",
            "autograder.grading.protocol", "autograder.grading.training_cache", "flappy.public_checks",
            "flappy.rollout", "flappy.probes", "flappy.recipes")
 
@@ -53,6 +53,8 @@ def _warm_the_meta_device() -> None:
 # What a task's order may ask the server to do once before forking (and every later harness inherits):
 # the meta device's first operation costs 1.5 to 2 s of CPU, and only some checks use it.
 WARM_UPS = {"meta": _warm_the_meta_device}
+# How long the server may take to say it reaped a harness killed past its wall limit before it counts as out of step.
+REAP_ANSWER_SECONDS = 30
 
 
 @dataclass
@@ -128,7 +130,7 @@ class _Server:
     def __init__(self, env: dict):
         self.folder = tempfile.mkdtemp(prefix="harness-server-")
         self.process = subprocess.Popen(
-            [sys.executable, "-c", "from autograder.grading.harness_server import serve; serve()"],
+            [sys.executable, "-c", "from autograder.grading.harness_forkserver import serve; serve()"],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, cwd=self.folder, env=env,
             text=True, bufsize=1)
         self.ready = False
@@ -176,7 +178,7 @@ class _Server:
                 return None
             # Past the wall limit: the server reaps it and says so; a server that stays silent is out of step,
             # and the next task gets another.
-            if self._reply(time.monotonic() + 30) is None:
+            if self._reply(time.monotonic() + REAP_ANSWER_SECONDS) is None:
                 self.close()
         try:
             with open(output, encoding="utf-8", errors="replace") as handle:

@@ -1,4 +1,4 @@
-"""The trusted side of grading: the student's definitions as proxies of a sandboxed worker.
+"""The worker's client, in the harness: the student's definitions as proxies of a sandboxed worker.
 
 One job: hand the worker (started by :mod:`autograder.grading.workers`) the notebook as text,
 and give the checks ``defs``, a stand-in whose attributes and calls are requests over

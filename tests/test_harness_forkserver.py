@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from autograder.course.paths import tool_env
-from autograder.grading import harness_server
+from autograder.grading import harness_forkserver
 
 CHECKS = """
 import os, sys, time
@@ -40,7 +40,7 @@ def checks(tmp_path):
     work = tmp_path / "work"
     work.mkdir()
     yield folder / "test_probe.py", work
-    harness_server.close()
+    harness_forkserver.close()
 
 
 def _args(path: Path) -> list[str]:
@@ -56,22 +56,22 @@ def test_a_forked_harness_runs_in_its_folder_with_its_environment_after_its_limi
         assert pid != os.getpid() and not (work / ".harness-output").exists()
         limited.append(pid)
 
-    first = harness_server.run_harness(_args(path), tool_env(EXPECTED_CWD=str(work)), str(work), limit, 120)
+    first = harness_forkserver.run_harness(_args(path), tool_env(EXPECTED_CWD=str(work)), str(work), limit, 120)
     assert first.status == 0, first.output
     assert "OUTPUT-OF-THE-HARNESS" in first.output and f"{CHECKS.count('def test_')} passed" in first.output
-    again = harness_server.run_harness(_args(path), tool_env(EXPECTED_CWD=str(work)), str(work), limit, 120)
+    again = harness_forkserver.run_harness(_args(path), tool_env(EXPECTED_CWD=str(work)), str(work), limit, 120)
     assert again.status == 0 and len(set(limited)) == 2  # a process of its own each time
     assert not (work / ".harness-output").exists()
 
 
 def test_a_failing_harness_reports_its_status_and_one_past_its_wall_limit_is_killed(checks):
     path, work = checks
-    failed = harness_server.run_harness(_args(path), tool_env(EXPECTED_CWD="elsewhere"), str(work), lambda pid: None, 120)
+    failed = harness_forkserver.run_harness(_args(path), tool_env(EXPECTED_CWD="elsewhere"), str(work), lambda pid: None, 120)
     assert failed.status == 1 and "AssertionError" in failed.output
-    stuck = harness_server.run_harness(_args(path), tool_env(EXPECTED_CWD=str(work), WAIT="1"), str(work),
+    stuck = harness_forkserver.run_harness(_args(path), tool_env(EXPECTED_CWD=str(work), WAIT="1"), str(work),
                                        lambda pid: None, 5)
     assert stuck.status is None
-    after = harness_server.run_harness(_args(path), tool_env(EXPECTED_CWD=str(work)), str(work), lambda pid: None, 120)
+    after = harness_forkserver.run_harness(_args(path), tool_env(EXPECTED_CWD=str(work)), str(work), lambda pid: None, 120)
     assert after.status == 0, after.output  # the server goes on serving
 
 
@@ -80,16 +80,16 @@ def test_the_graders_harness_loads_only_the_plugins_it_names(checks):
 
     path, work = checks
     env = {**_grader_env(), "EXPECTED_CWD": str(work), "ONLY_NAMED_PLUGINS": "1"}
-    done = harness_server.run_harness(_args(path), env, str(work), lambda pid: None, 120)
+    done = harness_forkserver.run_harness(_args(path), env, str(work), lambda pid: None, 120)
     assert done.status == 0, done.output
-    without = harness_server.run_harness(_args(path), {**env, "PYTEST_DISABLE_PLUGIN_AUTOLOAD": ""}, str(work),
+    without = harness_forkserver.run_harness(_args(path), {**env, "PYTEST_DISABLE_PLUGIN_AUTOLOAD": ""}, str(work),
                                          lambda pid: None, 120)
     assert without.status == 1 and "AssertionError" in without.output  # the check sees when plugins load
 
 
 def test_a_signal_is_reported_as_subprocess_reports_it(checks):
     path, work = checks
-    done = harness_server.run_harness(_args(path), tool_env(EXPECTED_CWD=str(work)), str(work),
+    done = harness_forkserver.run_harness(_args(path), tool_env(EXPECTED_CWD=str(work)), str(work),
                                       lambda pid: os.kill(pid, signal.SIGXCPU), 120)
     assert done.status == -signal.SIGXCPU
 
@@ -97,20 +97,20 @@ def test_a_signal_is_reported_as_subprocess_reports_it(checks):
 def test_a_dead_server_is_replaced_and_a_task_it_dropped_runs_as_a_plain_process(checks, monkeypatch):
     path, work = checks
     env = tool_env(EXPECTED_CWD=str(work))
-    assert harness_server.run_harness(_args(path), env, str(work), lambda pid: None, 120).status == 0
-    harness_server._server.process.kill()
-    harness_server._server.process.wait()
-    assert harness_server.run_harness(_args(path), env, str(work), lambda pid: None, 120).status == 0
+    assert harness_forkserver.run_harness(_args(path), env, str(work), lambda pid: None, 120).status == 0
+    harness_forkserver._server.process.kill()
+    harness_forkserver._server.process.wait()
+    assert harness_forkserver.run_harness(_args(path), env, str(work), lambda pid: None, 120).status == 0
     # A server that dies while the harness runs: the task is started again as `python -m pytest`.
     plain = []
-    original = harness_server._plain_harness
-    monkeypatch.setattr(harness_server, "_plain_harness", lambda *a: plain.append(a) or original(*a))
+    original = harness_forkserver._plain_harness
+    monkeypatch.setattr(harness_forkserver, "_plain_harness", lambda *a: plain.append(a) or original(*a))
 
     def kill_the_server_once(pid):
-        if harness_server._server is not None:
-            harness_server._server.process.kill()
+        if harness_forkserver._server is not None:
+            harness_forkserver._server.process.kill()
 
-    rerun = harness_server.run_harness(_args(path), env, str(work), kill_the_server_once, 120)
+    rerun = harness_forkserver.run_harness(_args(path), env, str(work), kill_the_server_once, 120)
     assert len(plain) == 1
     # The plain process is no fork of the server: it ran the checks with torch not imported beforehand.
     assert rerun.status == 1 and "in sys.modules" in rerun.output, rerun.output
@@ -118,11 +118,11 @@ def test_a_dead_server_is_replaced_and_a_task_it_dropped_runs_as_a_plain_process
 
 def test_a_warm_up_runs_once_in_the_server_and_every_later_harness_inherits_it(checks):
     path, work = checks
-    harness_server.close()  # a server of its own, warmed by nothing yet
+    harness_forkserver.close()  # a server of its own, warmed by nothing yet
 
     def run(warmed: str, warm=()):
         env = tool_env(EXPECTED_CWD=str(work), META_WARMED=warmed)
-        return harness_server.run_harness(_args(path), env, str(work), lambda pid: None, 120, warm=warm)
+        return harness_forkserver.run_harness(_args(path), env, str(work), lambda pid: None, 120, warm=warm)
 
     first = run("0")
     assert first.status == 0, first.output
