@@ -38,6 +38,7 @@ class EvalResult:
     crashes: list = field(default_factory=list)
     pipes_passed: np.ndarray | None = None
     crash_pipe_kinds: list = field(default_factory=list)  # 'single' / 'double' pipe ahead at a crash, else None
+    paths: list | None = None  # with evaluate(record_paths=True): each episode's bird positions (T_i + 1, 2), (x, y)
 
     @property
     def mean(self) -> float:
@@ -55,16 +56,20 @@ class EvalResult:
     def endings(self) -> Counter:
         """Episodes by how they ended: ``"survived"``, or the pipe ahead at the crash: ``"single"``,
         ``"double: divider"``, ``"double: other"``, ``"none"`` (floor or ceiling between pipes)."""
+        return Counter(self.episode_endings())
+
+    def episode_endings(self) -> list[str]:
+        """How each episode ended, ``(n,)``, in the words of :meth:`endings`."""
         kinds = list(self.crash_pipe_kinds) or [None] * len(self.crashes)
-        counts = Counter()
+        endings = []
         for crash, kind in zip(self.crashes, kinds):
             if crash is None:
-                counts["survived"] += 1
+                endings.append("survived")
             elif kind == "double":
-                counts["double: divider" if crash == "divider" else "double: other"] += 1
+                endings.append("double: divider" if crash == "divider" else "double: other")
             else:
-                counts["single" if kind == "single" else "none"] += 1
-        return counts
+                endings.append("single" if kind == "single" else "none")
+        return endings
 
     def summary(self) -> str:
         causes = ", ".join(f"{k}: {v}" for k, v in sorted(self.crash_counts.items(), key=str) if k is not None)
@@ -149,11 +154,13 @@ def evaluate(
     seed: int = DEFAULT_EVAL_SEED,
     progress: bool = True,
     execute_steps: int = EXECUTE_STEPS,
+    record_paths: bool = False,
 ) -> EvalResult:
     """Run ``n_episodes`` episodes in lock-step, querying ``policy`` once for all live ones.
 
     The same ``seed`` gives the same courses (and the same torch random numbers), so
     two policies evaluated with one seed are compared on identical episodes.
+    ``record_paths`` keeps where each bird flew (:attr:`EvalResult.paths`).
     """
     check_mode(mode)
     if n_episodes < 1:
@@ -163,6 +170,7 @@ def evaluate(
     act = chunk_function(policy)
     envs = [FlappyEnv(mode) for _ in range(n_episodes)]
     obs = np.stack([env.reset(seed=s)[0] for env, s in zip(envs, episode_seeds(seed, n_episodes, salt=EVAL_SALT))])
+    paths = [[env.bird_position] for env in envs] if record_paths else None
     from flappy.progress import progress_bar
 
     live = list(range(n_episodes))
@@ -176,6 +184,8 @@ def evaluate(
                     still = []
                     for row, i in enumerate(live):
                         obs[i], _, terminated, truncated, _ = envs[i].advance(float(chunks[row, k]))
+                        if paths is not None:
+                            paths[i].append(envs[i].bird_position)
                         if not (terminated or truncated):
                             still.append(i)
                     if len(still) < len(live):
@@ -194,6 +204,7 @@ def evaluate(
         crashes=[env.crash for env in envs],
         pipes_passed=np.array([env.pipes_passed for env in envs]),
         crash_pipe_kinds=[_pipe_kind(env) if env.crash else None for env in envs],
+        paths=None if paths is None else [np.array(path, dtype=np.float32) for path in paths],
     )
 
 

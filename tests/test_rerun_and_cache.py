@@ -375,6 +375,14 @@ def test_the_default_no_rerun_grades_the_answer_key_fully_and_its_feedback_shows
     assert "not filled in yet" in _outputs_text(_graded_cell(release, "test_fm_sample"))
     feedback = _feedback_text(course, "ada", P2)
     assert "The grader did not run this notebook again" in feedback and "measured by the grader" in feedback
+    # Each task graded on flights shows the grader's figure of them; a hand-in that never flew, a card saying so.
+    for student in ("ada", "cy"):
+        for task in (t for t in TASKS.values() if t.flights):
+            graded = json.loads((course / "autograded" / student / ASSIGNMENT / task.notebook).read_text())
+            images = [o for o in _graded_cell(graded, task.grade_id)["outputs"] if "image/png" in o.get("data", {})]
+            assert len(images) == 1, (student, task.grade_id)
+    page = course / "feedback" / "ada" / ASSIGNMENT / P2.replace(".ipynb", ".html")
+    assert "data:image/png;base64," in page.read_text() and page.stat().st_size < 5_000_000
     assert "def check_" not in feedback and "autograder.probes" not in feedback
     # A TA grades a written answer by hand; feedback and export carry it.
     name, points = _grade_a_written_answer_by_hand(course, "ada", P1)

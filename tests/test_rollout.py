@@ -82,3 +82,18 @@ def test_record_rollout_matches_evaluate_and_keeps_frames(midpoint_policy):
     assert rollout.plans.shape == (rollout.length, 20)
     html = rollout.animate(every=10).data
     assert "<script" in html
+
+
+def test_recorded_paths_are_where_each_bird_flew_and_change_no_episode(midpoint_policy):
+    plain = evaluate(midpoint_policy, "hard", 6, seed=3, progress=False)
+    recorded = evaluate(midpoint_policy, "hard", 6, seed=3, progress=False, record_paths=True)
+    assert plain.paths is None
+    assert recorded.lengths.tolist() == plain.lengths.tolist() and recorded.crashes == plain.crashes
+    for path, length in zip(recorded.paths, recorded.lengths):
+        assert path.shape == (length + 1, 2)  # the start, then one position per step
+        assert np.all(np.diff(path[:, 0]) > 0)  # the bird only moves forward
+    for crash, kind, ending in zip(recorded.crashes, recorded.crash_pipe_kinds, recorded.episode_endings()):
+        assert ending == ("survived" if crash is None else "double: divider" if crash == "divider" and kind == "double"
+                          else ending)
+        assert (ending == "survived") == (crash is None) and ending.startswith("double") == (kind == "double")
+    assert recorded.endings() == plain.endings()

@@ -33,6 +33,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from autograder.classroom.class_report import read_grades as export_grades  # noqa: F401  (callers' name)
+from autograder.classroom.class_report import write_class_report
 from autograder.course.bugs import ALL
 from autograder.course.upkeep import make_course_folder
 from autograder.classroom.nbgrader_execute import RERUN_SETTINGS
@@ -49,7 +51,7 @@ from autograder.course.paths import ASSIGNMENT, NOTEBOOKS, RELEASE_DIR, ROOT, SO
 from autograder.course.paths import P1_NOTEBOOK as P1
 from autograder.course.paths import P2_NOTEBOOK as P2
 from autograder.course.paths import P3_NOTEBOOK as P3
-from autograder.course.tasks import TASKS, tasks_of
+from autograder.course.tasks import TASKS
 
 # Demo students: which notebook each hands in (a catalogue entry, the reference, or the blank release).
 DEMO_STUDENTS = {
@@ -65,6 +67,7 @@ class StudentReport:
     name: str
     scores: dict = field(default_factory=dict)  # grade_id -> points
     attention: list = field(default_factory=list)  # what a person should look at
+    written: dict = field(default_factory=dict)  # a written answer's grade_id -> points given by hand (None: not yet)
 
 
 def make_course(folder: Path, db_url: str | None = None) -> None:
@@ -132,33 +135,6 @@ def demo_notebook(kind: str, name: str, scratch: Path) -> Path:
     return submission.write(scratch / kind)
 
 
-def export_grades(folder: Path | None, db_url: str | None = None,
-                  only: list[str] | None = None) -> dict[str, dict[str, float]]:
-    """Per student, per graded cell, the points in the gradebook (read through nbgrader's API).
-
-    The gradebook is ``db_url``, or the SQLite file of the course ``folder``; ``only``
-    limits it to those students.
-    """
-    from nbgrader.api import Gradebook
-
-    grades: dict[str, dict[str, float]] = {}
-    with Gradebook(db_url or f"sqlite:///{folder / 'gradebook.db'}") as gradebook:
-        for student in gradebook.students:
-            if only is not None and student.id not in only:
-                continue
-            scores = {}
-            for notebook in NOTEBOOKS:
-                for task in tasks_of(notebook):
-                    try:
-                        grade = gradebook.find_grade(task.grade_id, notebook.removesuffix(".ipynb"), ASSIGNMENT,
-                                                     student.id)
-                        scores[task.grade_id] = float(grade.score)
-                    except Exception:
-                        scores[task.grade_id] = None
-            grades[student.id] = scores
-    return grades
-
-
 def run_class(folder: Path, students: dict[str, dict[str, str]], engine=None, db_url: str | None = None,
               feedback: bool = True, cell_timeout: int | None = None, rerun: str | None = None,
               progress: bool = True) -> list[StudentReport]:
@@ -191,14 +167,18 @@ def run_class(folder: Path, students: dict[str, dict[str, str]], engine=None, db
     database = ["--db", db_url] if db_url else []
     exported = nbgrader(folder, "export", *database, "--to", str(folder / "grades.csv"))
     with _gradebook(db_url):
-        grades = export_grades(folder, db_url, only=list(students))
+        grades = export_grades(folder, db_url, only=list(students), written=True)
     reports = []
     for student in students:
-        report = StudentReport(student, grades.get(student, {}), attention[student])
+        mine = grades.get(student, {})
+        report = StudentReport(student, {g: v for g, v in mine.items() if g in TASKS}, attention[student],
+                               {g: v for g, v in mine.items() if g not in TASKS})
         report.attention += [f"{name} was not handed in" for name in NOTEBOOKS if name not in students[student]]
         reports.append(report)
     if exported.returncode != 0:
         reports[0].attention.append("nbgrader export failed: " + exported.stderr[-200:])
+    with _gradebook(db_url):
+        write_class_report(folder, db_url, {r.name: r.attention for r in reports})
     return reports
 
 
@@ -222,18 +202,24 @@ def _gradebook(db_url: str | None):
 
 
 def print_table(reports: list[StudentReport]) -> None:
-    ids = list(TASKS)
-    width = max(len(i) for i in ids)
+    """The grade table: each task's points per student, the written answers' (— until graded by hand), the totals."""
+    from autograder.classroom.class_report import written_answers
+
+    maxima = {g: t.points for g, t in TASKS.items()} | {g: p for g, (_, p) in written_answers().items()}
+    width = max(len(i) for i in [*maxima, "total (autograded + written)"])
     print(f"{'task':{width}s} " + " ".join(f"{r.name:>6s}" for r in reports) + "   max")
-    for grade_id in ids:
+    for grade_id, most in maxima.items():
         cells = []
         for report in reports:
-            value = report.scores.get(grade_id)
+            value = report.scores.get(grade_id, report.written.get(grade_id))
             cells.append(f"{'—' if value is None else f'{value:g}':>6s}")
-        print(f"{grade_id:{width}s} " + " ".join(cells) + f"   {TASKS[grade_id].points:g}")
+        print(f"{grade_id:{width}s} " + " ".join(cells) + f"   {most:g}")
     totals = [sum(v for v in r.scores.values() if v is not None) for r in reports]
     print(f"{'total (autograded)':{width}s} " + " ".join(f"{t:6g}" for t in totals)
           + f"   {sum(t.points for t in TASKS.values()):g}")
+    totals = [t + sum(v for v in r.written.values() if v is not None) for t, r in zip(totals, reports)]
+    print(f"{'total (autograded + written)':{width}s} " + " ".join(f"{t:6g}" for t in totals)
+          + f"   {sum(maxima.values()):g}")
     for report in reports:
         for note in report.attention:
             print(f"needs attention: {report.name}: {note}")

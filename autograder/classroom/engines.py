@@ -22,6 +22,7 @@ at one that fails. :func:`autograder.classroom.class_round.run_class` runs eithe
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 import tempfile
@@ -32,6 +33,7 @@ from pathlib import Path
 
 from autograder.classroom.nbgrader_runner import AUTOGRADE_SECONDS, UNGRADED, grade_student_here
 from autograder.course.paths import ASSIGNMENT, ROOT
+from flappy.files import atomic_open
 
 ALLOWED_FAILURES = 1  # a task whose worker died is run again once, then reported
 
@@ -169,10 +171,24 @@ def _write_files(folder: Path, files: dict[str, bytes]) -> None:
 
 
 def write_logs(folder: Path, graded: dict[str, Graded]) -> None:
-    """Each student's grading log into the course folder's ``logs/STUDENT.log``."""
+    """Each student's grading log into the course folder's ``logs/STUDENT.log``, and what needs a person.
+
+    The notes (``logs/needs_attention.json``, for the class report) add to those of earlier
+    rounds, a student graded again replacing their own.
+    """
+    from autograder.classroom.class_report import NOTES_FILE
+
     (folder / "logs").mkdir(exist_ok=True)
     for student, result in graded.items():
         (folder / "logs" / f"{student}.log").write_text(result.log)
+    path = folder / "logs" / NOTES_FILE
+    try:
+        notes = json.loads(path.read_text())
+    except (OSError, ValueError):
+        notes = {}
+    notes.update({student: result.notes for student, result in graded.items()})
+    with atomic_open(path, "w") as handle:
+        json.dump(notes, handle, indent=1)
 
 
 @contextmanager

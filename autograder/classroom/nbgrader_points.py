@@ -224,6 +224,18 @@ def _outputs(grade_id: str, result: dict | None, problem: str | None) -> list:
         lines = [f"- {message}" for message in result["messages"]]
         lines.append(f"{grade_id}: {points:g} / {task.points:g} points")
     text = "\n".join(lines) + "\n"
-    return [NotebookNode(output_type="stream", name="stdout", text=text),
-            NotebookNode(output_type="execute_result", execution_count=None, metadata={},
-                         data={"text/plain": repr(points)})]
+    outputs = [NotebookNode(output_type="stream", name="stdout", text=text)]
+    if task.flights:  # the grader's figure of the episodes, drawn here from what its checks measured
+        outputs.append(_figure_output((result or {}).get("figures") or [None], lines[0][2:]))
+    return outputs + [NotebookNode(output_type="execute_result", execution_count=None, metadata={},
+                                   data={"text/plain": repr(points)})]
+
+
+def _figure_output(figures: list, why: str) -> NotebookNode:
+    import base64
+
+    from autograder.grading.measurements import figure_png
+
+    png = base64.b64encode(figure_png(figures[0], why)).decode("ascii")
+    return NotebookNode(output_type="display_data", metadata={},
+                        data={"image/png": png, "text/plain": "<the grader's figure of the episodes>"})

@@ -40,6 +40,7 @@ class Task:
     points: float
     cpu_seconds: int = 120
     wall_backstop: int | None = None
+    flights: bool = False  # graded on episodes flown: its feedback shows the grader's figure of them
 
     def __post_init__(self):
         for name in ("cpu_seconds", "wall_backstop"):
@@ -75,16 +76,16 @@ TASKS = {
     for task in [
         Task("test_bc_policy", P1, 3),
         Task("test_bc_loss", P1, 2),
-        Task("test_bc_easy", P1, 2, cpu_seconds=300),
+        Task("test_bc_easy", P1, 2, cpu_seconds=300, flights=True),
         Task("test_fm_interpolate", P2, 3),
         Task("test_fm_sample", P2, 4),
         Task("test_fm_loss", P2, 3),
-        Task("test_fm_hard", P2, 4, cpu_seconds=600),
+        Task("test_fm_hard", P2, 4, cpu_seconds=600, flights=True),
         Task("test_dagger_label", P3, 3),
         Task("test_dagger_aggregate", P3, 2),
         Task("test_dagger_iteration", P3, 3),
         # The learners train in the harness (checks/dagger_reference.py): the worker runs only the rollouts.
-        Task("test_dagger_hard", P3, 4, cpu_seconds=300),
+        Task("test_dagger_hard", P3, 4, cpu_seconds=300, flights=True),
     ]
 }
 

@@ -148,8 +148,14 @@ class TaskResult:
     messages: list = field(default_factory=list)
     checks: list = field(default_factory=list)
 
+    @property
+    def figures(self) -> list[dict]:
+        """The data of the figures the checks drew of what they measured (autograder.grading.measurements)."""
+        return [figure for c in self.checks for figure in c.get("figures", [])]
+
     def as_dict(self) -> dict:
-        return {"points": self.points, "max_points": self.max_points, "messages": self.messages}
+        return {"points": self.points, "max_points": self.max_points, "messages": self.messages,
+                "figures": self.figures}
 
 
 def _grader_env() -> dict:

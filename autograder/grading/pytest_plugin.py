@@ -126,6 +126,8 @@ class Scores:
                 entry["message"] = student_message(call.excinfo)
             # What a check measured with the student's code (record_property("measured", ...)), pass or fail.
             entry["measured"] = [str(value) for name, value in report.user_properties if name == "measured"]
+            # The data of a figure of what it measured (record_property("figure", {...})), drawn by whoever shows it.
+            entry["figures"] = [value for name, value in report.user_properties if name == "figure"]
             self.results.append(entry)
 
     def pytest_sessionfinish(self, session, exitstatus):

@@ -85,7 +85,10 @@ def _saved_result(result) -> dict:
 
     return {"mode": result.mode, "seed": result.seed, "lengths": np.asarray(result.lengths).tolist(),
             "crashes": list(result.crashes), "crash_pipe_kinds": list(result.crash_pipe_kinds),
-            "pipes_passed": None if result.pipes_passed is None else np.asarray(result.pipes_passed).tolist()}
+            "pipes_passed": None if result.pipes_passed is None else np.asarray(result.pipes_passed).tolist(),
+            # Of the paths, the worst episode's: the one the feedback's figure draws.
+            "worst_path": None if result.paths is None else
+            [int(np.argmin(result.lengths)), np.asarray(result.paths[int(np.argmin(result.lengths))]).tolist()]}
 
 
 def _read_result(saved: dict):
@@ -93,9 +96,14 @@ def _read_result(saved: dict):
 
     from flappy.rollout import EvalResult
 
+    paths = None
+    if saved.get("worst_path") is not None:
+        worst, path = saved["worst_path"]
+        paths = [None] * len(saved["lengths"])
+        paths[worst] = np.asarray(path, dtype=np.float32)
     return EvalResult(saved["mode"], saved["seed"], np.asarray(saved["lengths"]), saved["crashes"],
                       None if saved["pipes_passed"] is None else np.asarray(saved["pipes_passed"]),
-                      saved["crash_pipe_kinds"])
+                      saved["crash_pipe_kinds"], paths)
 
 
 def episodes_once(notebook: Path, task: str, config, seed: int, fly):

@@ -319,13 +319,16 @@ def task_tests(graded: Graded, settings: dict) -> list[dict]:
         if found:
             line += f"; what they found is shown {WHEN[settings['hidden_visibility']]}"
         lines.append(line)
+    output, output_format = "\n".join(lines) or "all checks passed", OUTPUT_FORMAT
+    if task.flights:
+        output, output_format = _with_the_figure(output, result), "html"
     tests = [{
         "name": f"{task.grade_id} ({task.notebook})",
         "score": float(result.points),
         "max_score": float(result.max_points),
         "status": "passed" if result.points >= result.max_points else "failed",
-        "output": "\n".join(lines) or "all checks passed",
-        "output_format": OUTPUT_FORMAT,
+        "output": output,
+        "output_format": output_format,
         "visibility": settings["task_visibility"],
     }]
     if found:  # informational, without a score: a failing status says the hidden checks found something
@@ -333,6 +336,25 @@ def task_tests(graded: Graded, settings: dict) -> list[dict]:
                       "output": "\n".join(found), "output_format": OUTPUT_FORMAT,
                       "visibility": settings["hidden_visibility"]})
     return tests
+
+
+def _with_the_figure(text: str, result) -> str:
+    """The test's text and, below it, the grader's figure of the episodes as an embedded PNG.
+
+    Gradescope shows a test's ``output`` as HTML where its ``output_format`` is ``html``, and
+    an image only from the output itself (its ``results/`` folder is not served): a base64
+    ``data:`` image, as gradescope/autograder_samples discussion #108 found.
+    """
+    import base64
+    import html
+
+    from autograder.grading.measurements import figure_png
+
+    figures = result.figures
+    png = base64.b64encode(figure_png(figures[0] if figures else None, result.messages[0] if result.messages
+                                      else "")).decode("ascii")
+    return (f"<pre>{html.escape(text, quote=False)}</pre>\n<img alt=\"the grader's figure of the episodes\" "
+            f"src=\"data:image/png;base64,{png}\">")
 
 
 def results(graded: list[Graded], lines: list[str], settings: dict, seconds: float) -> dict:

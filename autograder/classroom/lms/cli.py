@@ -71,13 +71,16 @@ def _grade(args) -> int:
         with dask_workers(args.workers, args.scheduler) as engine:
             graded = engine.grade(folder, students, args.db_url, rerun=args.rerun)
     write_logs(folder, graded)
+    from autograder.classroom.class_report import write_class_report
+
+    page = write_class_report(folder, args.db_url)
     for student in students:
         for note in graded[student].notes:
             print(f"needs attention: {student}: {note}")
     _say_untimed(folder)
     ungraded = [s for s in students if not graded[s].graded]
     print(f"{len(students) - len(ungraded)} of {len(students)} students graded into "
-          f"{args.db_url or folder / 'gradebook.db'}; each one's log is in {folder / 'logs'}")
+          f"{args.db_url or folder / 'gradebook.db'}; each one's log is in {folder / 'logs'}; the class report: {page}")
     if ungraded:
         print(f"{UNGRADED}{', '.join(ungraded)}", file=sys.stderr)
         return 3

@@ -51,12 +51,12 @@ def dagger_with(defs, config, seed: int):
             break
         states, actions = _data_back(defs.dagger_iteration(learner, states, actions, expert, done, settings),
                                      len(states))
-    return evaluate(learner, config.mode, n_episodes=50, seed=EVAL_SEED, progress=False), run
+    return evaluate(learner, config.mode, n_episodes=50, seed=EVAL_SEED, progress=False, record_paths=True), run
 
 
 @pytest.mark.points(4)
 def check_dagger_flies_the_hard_course(defs, pytestconfig, record_property):
-    from autograder.grading.measurements import describe_episodes
+    from autograder.grading.measurements import describe_episodes, flight_figure
     from autograder.grading.training_cache import episodes_once
     from flappy.recipes import DAGGER
 
@@ -64,6 +64,7 @@ def check_dagger_flies_the_hard_course(defs, pytestconfig, record_property):
                                    lambda: dagger_with(defs, DAGGER, TRAIN_SEED))
     what = "DAgger's last learner, trained on the data of your dagger_iteration,"
     record_property("measured", describe_episodes(result, what))
+    record_property("figure", flight_figure(result, DAGGER_HARD_MIN_MEAN, "DAgger's last learner"))
     assert result.mean >= DAGGER_HARD_MIN_MEAN, (
         f"{what} flew {result.summary()} on the hard course; it should reach {DAGGER_HARD_MIN_MEAN:g} "
         f"(final training loss {sum(losses[-50:]) / 50:.5f})")
