@@ -138,7 +138,7 @@ def test_json_report_and_repeatable_grades(tmp_path):
     report = json.loads(first.stdout.strip().splitlines()[-1])
     assert report == json.loads(second.stdout.strip().splitlines()[-1])
     entry = report["notebooks"][str(SOURCE / P1)]
-    assert entry["tasks"]["test_bc_policy"] == {"points": 3.0, "max_points": 3, "messages": []}
+    assert entry["tasks"]["test_bc_policy"] == {"points": 3.0, "max_points": 3, "messages": [], "figures": []}
     assert entry["total"] == 3.0 and entry["max_total"] == 3
 
 

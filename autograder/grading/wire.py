@@ -43,7 +43,11 @@ class ReportMissing(ValueError):
 
 @dataclass
 class NotebookReport:
-    """One notebook's grades: per task ``{"points", "max_points", "messages"}``, the totals, what it was graded as."""
+    """One notebook's grades, what it was graded as, the totals.
+
+    Per task ``{"points", "max_points", "messages", "figures"}``; ``figures`` holds the data of
+    the grader's figures of what it measured (:func:`autograder.grading.measurements.flight_figure`).
+    """
 
     tasks: dict[str, dict]
     total: float
