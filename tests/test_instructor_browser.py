@@ -163,11 +163,17 @@ def instructor_lab(course: Path, folder: Path):
     port, token = _free_port(), uuid.uuid4().hex
     url = f"http://127.0.0.1:{port}"
     log = (folder / "instructor-lab.log").open("w")
+    # The instructor's own settings: JupyterLab's news prompt off (it would sit over the screenshots).
+    config = folder / "jupyter-config"
+    (config / "labconfig").mkdir(parents=True)
+    (config / "labconfig" / "page_config.json").write_text(json.dumps(
+        {"disabledExtensions": {"@jupyterlab/apputils-extension:announcements": True}}))
     server = subprocess.Popen(
         [sys.executable, "-m", "jupyter", "lab", "--no-browser", "--ServerApp.ip=127.0.0.1",
          f"--ServerApp.port={port}", "--ServerApp.port_retries=0", f"--IdentityProvider.token={token}",
-         "--LabApp.news_url=", *(["--allow-root"] if os.geteuid() == 0 else [])],
-        cwd=course, env={**os.environ, "HOME": str(folder)}, stdout=log, stderr=subprocess.STDOUT,
+         *(["--allow-root"] if os.geteuid() == 0 else [])],
+        cwd=course, env={**os.environ, "HOME": str(folder), "JUPYTER_CONFIG_DIR": str(config)}, stdout=log,
+        stderr=subprocess.STDOUT,
         stdin=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + STARTUP
@@ -315,9 +321,6 @@ def test_formgrader_create_assignment_shows_each_graded_cell_with_the_points_of_
         shown = page.locator(".nbgrader-CellWidget").evaluate_all("""(cells) => cells.map(cell => [
             cell.querySelector('.nbgrader-CellId input')?.value,
             cell.querySelector('.nbgrader-CellPoints input')?.value])""")
-        no_news = page.get_by_role("button", name="No", exact=True)
-        if no_news.count():
-            no_news.click()
         page.locator(".nbgrader-CellWidget").evaluate_all("""(cells) => cells.find(cell =>
             cell.querySelector('.nbgrader-CellId input')?.value === 'test_bc_policy')?.scrollIntoView()""")
         _screenshot(page, "create_assignment", tmp_path, full_page=False)

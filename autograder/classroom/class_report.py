@@ -217,7 +217,7 @@ def _tasks_section(data: ClassData) -> list[str]:
     return out + ["</table>"]
 
 
-def _causes_section(data: ClassData, page: Path) -> list[str]:
+def _causes_section(data: ClassData) -> list[str]:
     out = ["<h2>The grader's messages, by cause</h2>"]
     grouped = causes(data)
     if not grouped:
@@ -226,13 +226,13 @@ def _causes_section(data: ClassData, page: Path) -> list[str]:
                "<th>who</th></tr>")
     for grade_id in [g for g in TASKS if g in grouped]:
         for example, who in grouped[grade_id]:
-            names = ", ".join(_student_link(s, data, page) for s in who)
+            names = ", ".join(_student_link(s, data) for s in who)
             out.append(f"<tr><td>{html.escape(grade_id)}</td><td>{html.escape(example)}</td>"
                        f"<td class=n>{len(who)}</td><td>{names}</td></tr>")
     return out + ["</table>"]
 
 
-def _student_link(student: str, data: ClassData, page: Path) -> str:
+def _student_link(student: str, data: ClassData) -> str:
     files = data.feedback.get(student) or []
     label = html.escape(student)
     return f'<a href="#student-{label}">{label}</a>' if files else label
@@ -293,7 +293,7 @@ def render(data: ClassData, page: Path) -> str:
             f"<p class=muted>{len(data.students)} students; written {when}. Points as the gradebook holds them; "
             "the written answers are graded by hand in Formgrader (run this page again after: <code>python -m "
             "autograder.classroom.class_report</code>).</p>",
-            *_tasks_section(data), *_causes_section(data, page), *_attention_section(data),
+            *_tasks_section(data), *_causes_section(data), *_attention_section(data),
             *_similarity_section(data), *_students_section(data, page)]
     return ("<!DOCTYPE html>\n<html lang=en><head><meta charset=utf-8>"
             "<meta http-equiv=Content-Security-Policy content=\"default-src 'none'; style-src 'unsafe-inline'; "
