@@ -67,3 +67,21 @@ def test_the_graders_figure_is_drawn_from_measured_data_and_survives_the_trainin
     card = figure_png(None, "Problem 2 is not finished")
     assert card[:8] == b"\x89PNG\r\n\x1a\n"
     assert len(json.dumps(data)) < 20_000  # small enough for every report and results.json that carries it
+
+
+def test_a_hand_in_nbgrader_counts_late_is_listed_for_a_person(tmp_path):
+    """nbgrader's own lateness (the hand-in's time, from the LMS's record, against the due date) reaches the page."""
+    from datetime import datetime, timedelta
+
+    from nbgrader.api import Gradebook
+
+    from autograder.classroom.class_report import _late_in_the_gradebook
+
+    due = datetime(2026, 12, 1, 12, 0)
+    with Gradebook(f"sqlite:///{tmp_path / 'gradebook.db'}") as gradebook:
+        gradebook.add_assignment("hw1", duedate=due)
+        for student, handed in (("ada", due - timedelta(hours=1)), ("bo", due + timedelta(hours=3))):
+            gradebook.add_student(student)
+            gradebook.add_submission("hw1", student, timestamp=handed)
+    assert _late_in_the_gradebook(tmp_path, None) == {
+        "bo": ["handed in 3.0 h after the due date (nbgrader's late penalty applies, if the course set one)"]}

@@ -131,6 +131,23 @@ def _lms_attention(folder: Path) -> dict[str, list[str]]:
     return notes
 
 
+def _late_in_the_gradebook(folder: Path, db_url: str | None) -> dict[str, list[str]]:
+    """Hand-ins nbgrader counts late: their time (the LMS's, in ``timestamp.txt``) after the assignment's due date."""
+    from nbgrader.api import Gradebook
+
+    notes: dict[str, list[str]] = {}
+    with Gradebook(db_url or f"sqlite:///{folder / 'gradebook.db'}") as gradebook:
+        for student in gradebook.students:
+            try:
+                late = float(gradebook.find_submission(ASSIGNMENT, student.id).total_seconds_late or 0)
+            except Exception:
+                continue
+            if late > 0:
+                notes[student.id] = [f"handed in {late / 3600:.1f} h after the due date (nbgrader's late penalty "
+                                     "applies, if the course set one)"]
+    return notes
+
+
 def read_class(folder: Path, db_url: str | None = None, notes: dict[str, list[str]] | None = None) -> ClassData:
     """Everything the page shows of the course ``folder``; ``notes``: the round's own (default: its saved file)."""
     from autograder.classroom import similarity
@@ -140,8 +157,9 @@ def read_class(folder: Path, db_url: str | None = None, notes: dict[str, list[st
     students = sorted(set(grades) | {p.name for p in (folder / "submitted").glob("*") if p.is_dir()})
     attention = {s: list(v) for s, v in (notes if notes is not None else
                                           _read_json(folder / "logs" / NOTES_FILE, {})).items()}
-    for student, more in _lms_attention(folder).items():
-        attention.setdefault(student, []).extend(more)
+    for source in (_lms_attention(folder), _late_in_the_gradebook(folder, db_url)):
+        for student, more in source.items():
+            attention.setdefault(student, []).extend(more)
     messages, feedback = {}, {}
     for student in students:
         handed = folder / "submitted" / student / ASSIGNMENT
