@@ -89,7 +89,9 @@ def main() -> None:
     intro = (f"{machine_line()}\n\nCommand: `python -m benchmarks.bench_fm_budget --config JSON` (one row per "
              "run, appended; `FM_TRAIN` with the fields shown changed). Mean episode length over 50 hard courses, "
              "median over the training seeds and each seed in brackets; train CPU is the training's own process "
-             "time.")
+             "time. For scale: today's `FM_TRAIN` (2000 steps of 256) flies a median of 968 on the notebook's "
+             "courses (\"Policies\") and 995 on the grader's (\"Pass marks\"); the machine's training step is "
+             "`make bench`'s (\"Environment\").")
     write_section(SECTION, intro + "\n\n" + HEAD + "\n" + "\n".join(kept + [row]))
     print(json.dumps({"config": shown, "threads": args.threads, "rows": rows}))
 
