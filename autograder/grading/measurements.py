@@ -41,12 +41,12 @@ def _rounded(path) -> list:
     return np.round(np.asarray(path, dtype=float)[::PATH_EVERY], 3).tolist()
 
 
-def flight_figure(result, pass_mark: float, policy: str) -> dict:
+def flight_figure(result, pass_mark: float, policy: str, expert=None) -> dict:
     """The data of the grader's figure of ``result`` (an EvalResult with paths): all of it measured here.
 
     Each episode's length and ending, the pass mark, and on the worst course (the
-    shortest episode) the path ``policy`` flew, the expert's on the same course and
-    the pipes there. JSON-ready.
+    shortest episode) the path ``policy`` flew, ``expert``'s (default: the course's
+    expert, ``Expert()``) on the same course and the pipes there. JSON-ready.
     """
     from flappy.env import FlappyEnv
     from flappy.expert import Expert
@@ -55,7 +55,8 @@ def flight_figure(result, pass_mark: float, policy: str) -> dict:
 
     lengths = np.asarray(result.lengths)
     worst = int(np.argmin(lengths))
-    expert = evaluate(Expert(), result.mode, worst + 1, seed=result.seed, progress=False, record_paths=True)
+    expert = evaluate(expert or Expert(), result.mode, worst + 1, seed=result.seed, progress=False,
+                      record_paths=True)
     env = FlappyEnv(result.mode)
     env.reset(seed=episode_seeds(result.seed, worst + 1, salt=EVAL_SALT)[worst])
     flown = result.paths[worst] if result.paths is not None and result.paths[worst] is not None else None

@@ -58,13 +58,15 @@ def dagger_with(defs, config, seed: int):
 def check_dagger_flies_the_hard_course(defs, pytestconfig, record_property):
     from autograder.grading.measurements import describe_episodes, flight_figure
     from autograder.grading.training_cache import episodes_once
-    from flappy.recipes import DAGGER
+    from flappy import Expert
+    from flappy.recipes import DAGGER, DAGGER_RULE
 
     result, losses = episodes_once(pytestconfig.getoption("--notebook"), "dagger_hard", DAGGER, TRAIN_SEED,
                                    lambda: dagger_with(defs, DAGGER, TRAIN_SEED))
     what = "DAgger's last learner, trained on the data of your dagger_iteration,"
     record_property("measured", describe_episodes(result, what))
-    record_property("figure", flight_figure(result, DAGGER_HARD_MIN_MEAN, "DAgger's last learner"))
+    record_property("figure", flight_figure(result, DAGGER_HARD_MIN_MEAN, "DAgger's last learner",
+                                            Expert(rule=DAGGER_RULE)))
     assert result.mean >= DAGGER_HARD_MIN_MEAN, (
         f"{what} flew {result.summary()} on the hard course; it should reach {DAGGER_HARD_MIN_MEAN:g} "
         f"(final training loss {sum(losses[-50:]) / 50:.5f})")
