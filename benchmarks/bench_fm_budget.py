@@ -1,12 +1,14 @@
 """How much training flow matching needs on the hard course: quality against compute, config by config.
 
     python -m benchmarks.bench_fm_budget --config '{"steps": 600, "batch_size": 256, "lr": 3e-3}' [--seeds 0 1 2]
-        [--threads 1] [--down-dims 16 32 64] [--label NAME]
+        [--threads 1] [--down-dims 16 32 64] [--double-copies K --near D] [--label NAME]
 
 Trains P2's policy with the reference blanks and ``FM_TRAIN`` changed by ``--config`` (any
 :class:`flappy.training.TrainConfig` field) and, optionally, another width of the U-Net;
 evaluates it on the notebook's 50 courses (seed 0) and the grader's (seed 1), with 20 Euler
-steps and with 1; and adds one row per config to the "Flow matching's training budget"
+steps and with 1. ``--double-copies K`` trains on the demonstrations with K extra copies of
+each pair whose next pipe is a double one at most ``--near`` away (the first observation),
+where the policy must pick a gap; it adds one row per config to the "Flow matching's training budget"
 section of benchmarks/RESULTS.md, beside this machine's training step (``make bench``'s
 figure is the one to compare machines by). The row ends in one JSON line on stdout.
 """
@@ -25,7 +27,17 @@ HEAD = ("| config | threads | train CPU s (median) | notebook courses, 20 steps 
         "1 Euler step | label |\n|---|---|---|---|---|---|---|")
 
 
-def run(config: dict, seeds: list[int], threads: int, down_dims: tuple[int, ...] | None) -> list[dict]:
+def emphasised(states, actions, copies: int, near: float):
+    """The pairs ``(N, 4), (N, 20)`` with ``copies`` more of each one approaching a double pipe within ``near``."""
+    import numpy as np
+
+    chosen = (np.abs(states[:, 1] - states[:, 2]) > 1e-6) & (states[:, 0] < near)
+    return (np.concatenate([states] + [states[chosen]] * copies),
+            np.concatenate([actions] + [actions[chosen]] * copies))
+
+
+def run(config: dict, seeds: list[int], threads: int, down_dims: tuple[int, ...] | None,
+        copies: int = 0, near: float = 0.4) -> list[dict]:
     import torch
 
     from benchmarks.results import reference_blanks
@@ -36,6 +48,7 @@ def run(config: dict, seeds: list[int], threads: int, down_dims: tuple[int, ...]
     _, p2, _ = reference_blanks()
     demos = collect_demos("hard", recipes.DEMO_EPISODES, recipes.DEMO_SEED, progress=False)
     train_config = replace(recipes.FM_TRAIN, **config)
+    states, actions = emphasised(demos.states, demos.actions, copies, near)
     rows = []
     for seed in seeds:
         policy = recipes.make_flow_policy(p2, seed)
@@ -51,8 +64,7 @@ def run(config: dict, seeds: list[int], threads: int, down_dims: tuple[int, ...]
         cpu = time.process_time()
         from flappy.training import train
 
-        train(policy, p2.flow_matching_loss, demos.states, demos.actions, replace(train_config, seed=seed),
-              progress=False)
+        train(policy, p2.flow_matching_loss, states, actions, replace(train_config, seed=seed), progress=False)
         cpu = time.process_time() - cpu
         notebook = evaluate(policy, "hard", 50, seed=0, progress=False).mean
         grader = evaluate(policy, "hard", 50, seed=1, progress=False).mean
@@ -71,16 +83,20 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--down-dims", type=int, nargs="+", default=None)
+    parser.add_argument("--double-copies", type=int, default=0)
+    parser.add_argument("--near", type=float, default=0.4)
     parser.add_argument("--label", default="")
     args = parser.parse_args()
     config = json.loads(args.config)
-    rows = run(config, args.seeds, args.threads, tuple(args.down_dims) if args.down_dims else None)
+    rows = run(config, args.seeds, args.threads, tuple(args.down_dims) if args.down_dims else None,
+               args.double_copies, args.near)
 
     def each(key, fmt="{:.0f}"):
         values = [r[key] for r in rows]
         return f"{fmt.format(statistics.median(values))} ({', '.join(fmt.format(v) for v in values)})"
 
-    shown = json.dumps({**config, **({"down_dims": args.down_dims} if args.down_dims else {})})
+    shown = json.dumps({**config, **({"down_dims": args.down_dims} if args.down_dims else {}),
+                        **({"double_copies": args.double_copies, "near": args.near} if args.double_copies else {})})
     row = (f"| `{shown}` | {args.threads} | {each('train_cpu')} | {each('notebook')} | {each('grader')} | "
            f"{each('one_step')} | {args.label} |")
     old = RESULTS.read_text() if RESULTS.exists() else ""
