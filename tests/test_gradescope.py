@@ -524,3 +524,28 @@ def test_without_namespaces_the_code_runs_as_another_user_and_every_attack_of_ro
 
     time.sleep(1)
     assert (root / "results" / "results.json").read_text() == written
+
+
+def test_a_task_graded_on_flights_shows_the_graders_figure_in_its_test_and_the_others_stay_text():
+    """Gradescope shows a test's output as HTML only where it says so: there the text is escaped, the figure embedded."""
+    import base64
+    import re
+
+    figure = {"policy": "p", "mode": "hard", "seed": 1, "pass_mark": 750.0, "lengths": [300, 1000],
+              "endings": ["double: divider", "survived"],
+              "worst": {"episode": 0, "length": 300, "ending": "double: divider", "flown": [[0.0, 0.5], [3.0, 0.5]],
+                        "expert": [[0.0, 0.5], [3.5, 0.6]], "pipes": [[1.0, [0.5]], [2.0, [0.71, 0.29]]]}}
+    checks = [{"check": "c", "points": 0.0, "max_points": 4.0, "message": "flew <250> & crashed", "public": True,
+               "measured": [], "figures": [figure]}]
+    flights = TaskResult("test_fm_hard", 0.0, 4.0, ["flew <250> & crashed"], checks)
+    (test, *_) = gradescope.task_tests(Graded(TASKS["test_fm_hard"], flights), DEFAULT_SETTINGS)
+    assert test["output_format"] == "html"
+    assert "flew &lt;250&gt; &amp; crashed" in test["output"] and "<250>" not in test["output"]
+    png = base64.b64decode(re.search(r'src="data:image/png;base64,([^"]+)"', test["output"]).group(1))
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    never = gradescope.task_tests(Graded(TASKS["test_fm_hard"], TaskResult("test_fm_hard", 0.0, 4.0, ["not filled"])),
+                                  DEFAULT_SETTINGS)[0]
+    assert never["output_format"] == "html" and "data:image/png;base64," in never["output"]  # the card
+    plain = gradescope.task_tests(Graded(TASKS["test_bc_loss"], TaskResult("test_bc_loss", 2.0, 2.0, [])),
+                                  DEFAULT_SETTINGS)[0]
+    assert plain["output_format"] == "text"
