@@ -43,6 +43,7 @@ def run(config: dict, seeds: list[int], threads: int, down_dims: tuple[int, ...]
     from benchmarks.results import reference_blanks
     from flappy import evaluate, recipes
     from flappy.demos import collect_demos
+    from flappy.training import train
 
     torch.set_num_threads(threads)
     _, p2, _ = reference_blanks()
@@ -62,8 +63,6 @@ def run(config: dict, seeds: list[int], threads: int, down_dims: tuple[int, ...]
                 policy.model = TemporalNoisePredictor(ACTION_CHUNK, 4, down_dims,
                                                       blocks_per_stage=DEFAULT_BLOCKS_PER_STAGE)
         cpu = time.process_time()
-        from flappy.training import train
-
         train(policy, p2.flow_matching_loss, states, actions, replace(train_config, seed=seed), progress=False)
         cpu = time.process_time() - cpu
         notebook = evaluate(policy, "hard", 50, seed=0, progress=False).mean

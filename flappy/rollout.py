@@ -222,6 +222,7 @@ class Rollout:
     length: int
     crash: str | None
     layout: object
+    path: np.ndarray  # (T + 1, 2): the bird's (x, y) at the start and after each step, as evaluate's paths
 
     def animate(self, every: int = 2, title: str | None = None, last: int | None = None):
         """Notebook animation of the rollout; ``last`` keeps only the final frames."""
@@ -244,7 +245,7 @@ def record_rollout(
     act = chunk_function(policy)
     env = FlappyEnv(mode)
     obs, _ = env.reset(seed=episode_seeds(seed, episode + 1, salt=EVAL_SALT)[episode])
-    states, plans, frames = [], [], []
+    states, plans, frames, path = [], [], [], [env.bird_position]
     with _torch_seeded(seed):
         while not env.done and env.steps < max_steps:
             chunk = act(obs[None, :], [env])[0]
@@ -254,6 +255,7 @@ def record_rollout(
                 if render:
                     frames.append(env.render_frame(plan=chunk[k:]))
                 obs, _, terminated, truncated, _ = env.advance(float(chunk[k]))
+                path.append(env.bird_position)
                 if terminated or truncated or env.steps >= max_steps:
                     break
     if render:
@@ -265,4 +267,5 @@ def record_rollout(
         length=env.steps,
         crash=env.crash,
         layout=env.layout,
+        path=np.array(path, dtype=np.float32),
     )

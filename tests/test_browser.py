@@ -194,6 +194,27 @@ class Lab:
         return found
 
 
+def wait_for_jupyter(server: subprocess.Popen, url: str, token: str, log: Path) -> None:
+    """Wait until the JupyterLab server ``server`` answers at ``url``; fail with its log if it ends first."""
+    deadline = time.monotonic() + STARTUP
+    while True:
+        try:
+            urllib.request.urlopen(f"{url}/api/status?token={token}", timeout=5).close()
+            return
+        except OSError:
+            assert server.poll() is None, log.read_text()[-3000:]
+            assert time.monotonic() < deadline, "JupyterLab did not answer"
+            time.sleep(POLL)
+
+
+def stop_jupyter(server: subprocess.Popen) -> None:
+    server.terminate()
+    try:
+        server.wait(timeout=60)
+    except subprocess.TimeoutExpired:
+        server.kill()
+
+
 @contextmanager
 def running_lab(student_env, folder: Path):
     """A JupyterLab of the student's environment on a copy of the bundle's notebooks under ``folder``, with Chromium.
@@ -220,15 +241,7 @@ def running_lab(student_env, folder: Path):
         with sync_playwright() as playwright:
             browser = playwright.chromium.launch(executable_path=chromium, headless=True)
             page = browser.new_page(viewport={"width": 1400, "height": 900})
-            deadline = time.monotonic() + STARTUP
-            while True:
-                try:
-                    urllib.request.urlopen(f"{url}/api/status?token={token}", timeout=5).close()
-                    break
-                except OSError:
-                    assert server.poll() is None, (folder / "jupyterlab.log").read_text()[-3000:]
-                    assert time.monotonic() < deadline, "JupyterLab did not answer"
-                    time.sleep(POLL)
+            wait_for_jupyter(server, url, token, folder / "jupyterlab.log")
             page.goto(f"{url}/lab?token={token}")
             page.locator(".jp-DirListing-item").first.wait_for(timeout=STARTUP * 1000)
             SECONDS["JupyterLab start, page ready"] = round(time.monotonic() - start, 1)
@@ -238,11 +251,7 @@ def running_lab(student_env, folder: Path):
                 page.screenshot(path=str(folder / "last.png"), full_page=True)
                 browser.close()
     finally:
-        server.terminate()
-        try:
-            server.wait(timeout=60)
-        except subprocess.TimeoutExpired:
-            server.kill()
+        stop_jupyter(server)
         log.close()
         print("\n" + "\n".join(f"  {part}: {seconds} s" for part, seconds in SECONDS.items()))
         SECONDS.clear()

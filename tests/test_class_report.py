@@ -75,7 +75,7 @@ def test_a_hand_in_nbgrader_counts_late_is_listed_for_a_person(tmp_path):
 
     from nbgrader.api import Gradebook
 
-    from autograder.classroom.class_report import _late_in_the_gradebook
+    from autograder.classroom.class_report import _gradebook, _late_in_the_gradebook
 
     due = datetime(2026, 12, 1, 12, 0)
     with Gradebook(f"sqlite:///{tmp_path / 'gradebook.db'}") as gradebook:
@@ -83,5 +83,6 @@ def test_a_hand_in_nbgrader_counts_late_is_listed_for_a_person(tmp_path):
         for student, handed in (("ada", due - timedelta(hours=1)), ("bo", due + timedelta(hours=3))):
             gradebook.add_student(student)
             gradebook.add_submission("hw1", student, timestamp=handed)
-    assert _late_in_the_gradebook(tmp_path, None) == {
-        "bo": ["handed in 3.0 h after the due date (nbgrader's late penalty applies, if the course set one)"]}
+    with _gradebook(tmp_path, None) as reopened:  # the course's gradebook, as read_class opens it
+        assert _late_in_the_gradebook(reopened) == {
+            "bo": ["handed in 3.0 h after the due date (nbgrader's late penalty applies, if the course set one)"]}

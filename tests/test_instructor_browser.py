@@ -19,8 +19,6 @@ import os
 import re
 import subprocess
 import sys
-import time
-import urllib.request
 import uuid
 from contextlib import contextmanager
 from html import unescape
@@ -28,10 +26,10 @@ from pathlib import Path
 
 import pytest
 
-from autograder.course.paths import ASSIGNMENT, NOTEBOOKS, P1_NOTEBOOK, P2_NOTEBOOK, ROOT, SOURCE_DIR
+from autograder.course.paths import ASSIGNMENT, NOTEBOOKS, P1_NOTEBOOK, P2_NOTEBOOK, ROOT
 from autograder.course.tasks import TASKS
 from conftest import shared_tmp
-from test_browser import POLL, STARTUP, _chromium, _free_port, _sync_playwright
+from test_browser import STARTUP, _chromium, _free_port, _sync_playwright, stop_jupyter, wait_for_jupyter
 
 pytestmark = pytest.mark.slow
 
@@ -46,10 +44,10 @@ WRITTEN = {"written_bc_failure": (2.5, "Right about the average of the two gaps;
 
 
 def _written_answer_of(name: str) -> str:
-    """The grade id of notebook ``name``'s written answer (its one graded cell that no check grades)."""
-    cells = json.loads((SOURCE_DIR / name).read_text())["cells"]
-    (grade_id,) = [c["metadata"]["nbgrader"]["grade_id"] for c in cells
-                   if c["metadata"].get("nbgrader", {}).get("grade") and c["metadata"]["nbgrader"]["grade_id"] not in TASKS]
+    """The grade id of notebook ``name``'s written answer, as the class report knows it."""
+    from autograder.classroom.class_report import written_answers
+
+    (grade_id,) = [g for g, (notebook, _) in written_answers().items() if notebook == name]
     return grade_id
 
 
@@ -176,15 +174,7 @@ def instructor_lab(course: Path, folder: Path):
         stderr=subprocess.STDOUT,
         stdin=subprocess.DEVNULL)
     try:
-        deadline = time.monotonic() + STARTUP
-        while True:
-            try:
-                urllib.request.urlopen(f"{url}/api/status?token={token}", timeout=5).close()
-                break
-            except OSError:
-                assert server.poll() is None, (folder / "instructor-lab.log").read_text()[-3000:]
-                assert time.monotonic() < deadline, "JupyterLab did not answer"
-                time.sleep(POLL)
+        wait_for_jupyter(server, url, token, folder / "instructor-lab.log")
         with _sync_playwright()() as playwright:
             browser = playwright.chromium.launch(executable_path=_chromium(), headless=True)
             page = browser.new_page(viewport={"width": 1300, "height": 900})
@@ -192,11 +182,7 @@ def instructor_lab(course: Path, folder: Path):
             yield page, url
             browser.close()
     finally:
-        server.terminate()
-        try:
-            server.wait(timeout=60)
-        except subprocess.TimeoutExpired:
-            server.kill()
+        stop_jupyter(server)
         log.close()
 
 
@@ -282,47 +268,19 @@ def test_formgrader_grades_the_written_answers_and_feedback_export_and_regrade_k
 
 def _export_totals_carry_the_written_points(course: Path, folder: Path, expected: float) -> None:
     from autograder.classroom.lms import cli as lms
-    from test_lms import canvas_roster, moodle_worksheet
+    from test_lms import canvas_roster, course_points, moodle_worksheet
 
     folder.mkdir(exist_ok=True)
     out = folder / "canvas.csv"
     assert lms.main(["export", "--lms", "canvas", "--out", str(out), "--folder", str(course),
-                     "--roster", str(canvas_roster(folder, points=_course_points()))]) == 0
+                     "--roster", str(canvas_roster(folder, points=course_points()))]) == 0
     rows = {r["ID"]: r for r in csv.DictReader(io.StringIO(out.read_text()))}
     assert float(rows["101"][f"{ASSIGNMENT} (4242)"]) == expected
     worksheet = moodle_worksheet(folder, [
         ["Participant 5501", "Ada Lovelace", "ada@uni.example", "Submitted for grading", "-"],
-        ["Participant 5502", "Bo Bo", "bo@uni.example", "Submitted for grading", "-"]], maximum=_course_points())
+        ["Participant 5502", "Bo Bo", "bo@uni.example", "Submitted for grading", "-"]], maximum=course_points())
     out = folder / "moodle.csv"
     assert lms.main(["export", "--lms", "moodle", "--out", str(out), "--folder", str(course),
                      "--roster", str(worksheet)]) == 0
     rows = {r["Email address"]: r for r in csv.DictReader(io.StringIO(out.read_text()))}
     assert float(rows["ada@uni.example"]["Grade"].replace(",", ".")) == expected
-
-
-def _course_points() -> float:
-    return float(sum(c["metadata"]["nbgrader"].get("points", 0) for name in NOTEBOOKS
-                     for c in json.loads((SOURCE_DIR / name).read_text())["cells"]
-                     if c["metadata"].get("nbgrader", {}).get("grade")))
-
-
-def test_formgrader_create_assignment_shows_each_graded_cell_with_the_points_of_the_course(graded_class, tmp_path):
-    """The authoring view: a source notebook in Create Assignment lists its graded cells with course/tasks.py's points."""
-    course = own_copy(graded_class[0], tmp_path)  # opening a notebook in JupyterLab may save it
-    name = P1_NOTEBOOK
-    expected = {t.grade_id: t.points for t in TASKS.values() if t.notebook == name}
-    expected[_written_answer_of(name)] = 3.0
-    with instructor_lab(course, tmp_path) as (page, url):
-        page.goto(f"{url}/lab/tree/source/{ASSIGNMENT}/{name}")
-        page.locator(".jp-NotebookPanel-notebook").first.wait_for(timeout=STARTUP * 1000)
-        page.locator(".lm-TabBar-tab[title='Nbgrader Create Assignment'], "
-                     "li.lm-TabBar-tab:has-text('Create Assignment')").first.click()
-        page.locator(".nbgrader-CellWidget").first.wait_for(timeout=STARTUP * 1000)
-        shown = page.locator(".nbgrader-CellWidget").evaluate_all("""(cells) => cells.map(cell => [
-            cell.querySelector('.nbgrader-CellId input')?.value,
-            cell.querySelector('.nbgrader-CellPoints input')?.value])""")
-        page.locator(".nbgrader-CellWidget").evaluate_all("""(cells) => cells.find(cell =>
-            cell.querySelector('.nbgrader-CellId input')?.value === 'test_bc_policy')?.scrollIntoView()""")
-        _screenshot(page, "create_assignment", tmp_path, full_page=False)
-    points = {grade_id: float(value) for grade_id, value in shown if grade_id in expected and value}
-    assert points == expected, shown

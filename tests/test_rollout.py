@@ -89,6 +89,9 @@ def test_recorded_paths_are_where_each_bird_flew_and_change_no_episode(midpoint_
     recorded = evaluate(midpoint_policy, "hard", 6, seed=3, progress=False, record_paths=True)
     assert plain.paths is None
     assert recorded.lengths.tolist() == plain.lengths.tolist() and recorded.crashes == plain.crashes
+    # One episode flown alone by record_rollout takes the same path (the grader's figure draws the expert's so).
+    np.testing.assert_allclose(record_rollout(midpoint_policy, "hard", seed=3, episode=4, render=False).path,
+                               recorded.paths[4])
     for path, length in zip(recorded.paths, recorded.lengths):
         assert path.shape == (length + 1, 2)  # the start, then one position per step
         assert np.all(np.diff(path[:, 0]) > 0)  # the bird only moves forward

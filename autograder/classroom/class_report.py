@@ -59,25 +59,33 @@ def read_grades(folder: Path | None, db_url: str | None = None, only: list[str] 
     limits it to those students. The autograded tasks' cells, and with ``written`` the
     written answers too (their points as given by hand; None until a person gave them).
     """
+    with _gradebook(folder, db_url) as gradebook:
+        return _grades_in(gradebook, only, written)
+
+
+def _gradebook(folder: Path | None, db_url: str | None):
     from nbgrader.api import Gradebook
 
+    return Gradebook(db_url or f"sqlite:///{folder / 'gradebook.db'}")
+
+
+def _grades_in(gradebook, only: list[str] | None, written: bool) -> dict[str, dict[str, float | None]]:
     cells = [(t.grade_id, t.notebook, False) for t in TASKS.values()]
     if written:
         cells += [(grade_id, name, True) for grade_id, (name, _) in written_answers().items()]
     grades: dict[str, dict[str, float | None]] = {}
-    with Gradebook(db_url or f"sqlite:///{folder / 'gradebook.db'}") as gradebook:
-        for student in gradebook.students:
-            if only is not None and student.id not in only:
-                continue
-            scores = {}
-            for grade_id, notebook, by_hand in cells:
-                try:
-                    grade = gradebook.find_grade(grade_id, notebook.removesuffix(".ipynb"), ASSIGNMENT, student.id)
-                    score = grade.manual_score if by_hand else grade.score
-                    scores[grade_id] = None if score is None else float(score)
-                except Exception:
-                    scores[grade_id] = None
-            grades[student.id] = scores
+    for student in gradebook.students:
+        if only is not None and student.id not in only:
+            continue
+        scores = {}
+        for grade_id, notebook, by_hand in cells:
+            try:
+                grade = gradebook.find_grade(grade_id, notebook.removesuffix(".ipynb"), ASSIGNMENT, student.id)
+                score = grade.manual_score if by_hand else grade.score
+                scores[grade_id] = None if score is None else float(score)
+            except Exception:
+                scores[grade_id] = None
+        grades[student.id] = scores
     return grades
 
 
@@ -131,20 +139,17 @@ def _lms_attention(folder: Path) -> dict[str, list[str]]:
     return notes
 
 
-def _late_in_the_gradebook(folder: Path, db_url: str | None) -> dict[str, list[str]]:
+def _late_in_the_gradebook(gradebook) -> dict[str, list[str]]:
     """Hand-ins nbgrader counts late: their time (the LMS's, in ``timestamp.txt``) after the assignment's due date."""
-    from nbgrader.api import Gradebook
-
     notes: dict[str, list[str]] = {}
-    with Gradebook(db_url or f"sqlite:///{folder / 'gradebook.db'}") as gradebook:
-        for student in gradebook.students:
-            try:
-                late = float(gradebook.find_submission(ASSIGNMENT, student.id).total_seconds_late or 0)
-            except Exception:
-                continue
-            if late > 0:
-                notes[student.id] = [f"handed in {late / 3600:.1f} h after the due date (nbgrader's late penalty "
-                                     "applies, if the course set one)"]
+    for student in gradebook.students:
+        try:
+            late = float(gradebook.find_submission(ASSIGNMENT, student.id).total_seconds_late or 0)
+        except Exception:
+            continue
+        if late > 0:
+            notes[student.id] = [f"handed in {late / 3600:.1f} h after the due date (nbgrader's late penalty "
+                                 "applies, if the course set one)"]
     return notes
 
 
@@ -153,11 +158,12 @@ def read_class(folder: Path, db_url: str | None = None, notes: dict[str, list[st
     from autograder.classroom import similarity
 
     folder = Path(folder)
-    grades = read_grades(folder, db_url, written=True)
+    with _gradebook(folder, db_url) as gradebook:  # opened once: nbgrader's API checks its schema at each open
+        grades, late = _grades_in(gradebook, None, written=True), _late_in_the_gradebook(gradebook)
     students = sorted(set(grades) | {p.name for p in (folder / "submitted").glob("*") if p.is_dir()})
     attention = {s: list(v) for s, v in (notes if notes is not None else
                                           _read_json(folder / "logs" / NOTES_FILE, {})).items()}
-    for source in (_lms_attention(folder), _late_in_the_gradebook(folder, db_url)):
+    for source in (_lms_attention(folder), late):
         for student, more in source.items():
             attention.setdefault(student, []).extend(more)
     messages, feedback = {}, {}

@@ -226,16 +226,14 @@ def _outputs(grade_id: str, result: dict | None, problem: str | None) -> list:
     text = "\n".join(lines) + "\n"
     outputs = [NotebookNode(output_type="stream", name="stdout", text=text)]
     if task.flights:  # the grader's figure of the episodes, drawn here from what its checks measured
-        outputs.append(_figure_output((result or {}).get("figures") or [None], lines[0][2:]))
+        outputs.append(_figure_output((result or {}).get("figures") or [], lines[0][2:]))
     return outputs + [NotebookNode(output_type="execute_result", execution_count=None, metadata={},
                                    data={"text/plain": repr(points)})]
 
 
 def _figure_output(figures: list, why: str) -> NotebookNode:
-    import base64
+    from autograder.grading.measurements import figure_base64
 
-    from autograder.grading.measurements import figure_png
-
-    png = base64.b64encode(figure_png(figures[0], why)).decode("ascii")
     return NotebookNode(output_type="display_data", metadata={},
-                        data={"image/png": png, "text/plain": "<the grader's figure of the episodes>"})
+                        data={"image/png": figure_base64(figures, why),
+                              "text/plain": "<the grader's figure of the episodes>"})

@@ -48,25 +48,22 @@ def flight_figure(result, pass_mark: float, policy: str, expert=None) -> dict:
     shortest episode) the path ``policy`` flew, ``expert``'s (default: the course's
     expert, ``Expert()``) on the same course and the pipes there. JSON-ready.
     """
-    from flappy.env import FlappyEnv
     from flappy.expert import Expert
-    from flappy.layout import episode_seeds
-    from flappy.rollout import EVAL_SALT, evaluate
+    from flappy.rollout import record_rollout
 
     lengths = np.asarray(result.lengths)
+    endings = result.episode_endings()
     worst = int(np.argmin(lengths))
-    expert = evaluate(expert or Expert(), result.mode, worst + 1, seed=result.seed, progress=False,
-                      record_paths=True)
-    env = FlappyEnv(result.mode)
-    env.reset(seed=episode_seeds(result.seed, worst + 1, salt=EVAL_SALT)[worst])
+    # The expert alone on that course: the same episode of the same evaluation seed.
+    shown = record_rollout(expert or Expert(), result.mode, result.seed, worst, render=False)
     flown = result.paths[worst] if result.paths is not None and result.paths[worst] is not None else None
-    far = float(np.max(np.asarray(flown)[:, 0])) if flown is not None else float(expert.paths[worst][-1][0])
+    far = float(np.max(np.asarray(flown)[:, 0])) if flown is not None else float(shown.path[-1][0])
     return {"policy": policy, "mode": result.mode, "seed": int(result.seed), "pass_mark": float(pass_mark),
-            "lengths": lengths.astype(int).tolist(), "endings": result.episode_endings(),
-            "worst": {"episode": worst, "length": int(lengths[worst]), "ending": result.episode_endings()[worst],
+            "lengths": lengths.astype(int).tolist(), "endings": endings,
+            "worst": {"episode": worst, "length": int(lengths[worst]), "ending": endings[worst],
                       "flown": None if flown is None else _rounded(flown),
-                      "expert": _rounded([p for p in expert.paths[worst] if p[0] <= far + 0.6]),
-                      "pipes": [[float(p.left), [float(g) for g in p.gaps]] for p in env.layout.pipes
+                      "expert": _rounded([p for p in shown.path if p[0] <= far + 0.6]),
+                      "pipes": [[float(p.left), [float(g) for g in p.gaps]] for p in shown.layout.pipes
                                 if p.left <= far + 0.6]}}
 
 
@@ -113,6 +110,13 @@ def _rectangle(corner, width, height):
     from matplotlib.patches import Rectangle
 
     return Rectangle(corner, width, height, color="tab:green", alpha=0.55, linewidth=0)
+
+
+def figure_base64(figures: list[dict], why: str = "") -> str:
+    """The first of a task's figures (or, where it has none, the card saying ``why``) as base64 PNG text."""
+    import base64
+
+    return base64.b64encode(figure_png(figures[0] if figures else None, why)).decode("ascii")
 
 
 def figure_png(data: dict | None, why: str = "") -> bytes:

@@ -345,14 +345,11 @@ def _with_the_figure(text: str, result) -> str:
     an image only from the output itself (its ``results/`` folder is not served): a base64
     ``data:`` image, as gradescope/autograder_samples discussion #108 found.
     """
-    import base64
     import html
 
-    from autograder.grading.measurements import figure_png
+    from autograder.grading.measurements import figure_base64
 
-    figures = result.figures
-    png = base64.b64encode(figure_png(figures[0] if figures else None, result.messages[0] if result.messages
-                                      else "")).decode("ascii")
+    png = figure_base64(result.figures, result.messages[0] if result.messages else "")
     return (f"<pre>{html.escape(text, quote=False)}</pre>\n<img alt=\"the grader's figure of the episodes\" "
             f"src=\"data:image/png;base64,{png}\">")
 
