@@ -28,6 +28,15 @@ from flappy.layout import check_mode, episode_seeds
 from flappy.physics import ACTION_CHUNK, ENV_VERSION, MAX_STEPS
 
 DEMO_SALT = 1  # demonstration courses never coincide with evaluation courses
+# A bird this close to a double pipe (in pipe spacings, the state's first number) is where the expert's
+# choice of gap shows: the pairs flow matching must learn to split (``choice_pairs``).
+CHOICE_NEAR = 0.4
+
+
+def choice_pairs(states) -> np.ndarray:
+    """Which of ``states (N, 4)`` approach a double pipe within ``CHOICE_NEAR``: a bool mask ``(N,)``."""
+    states = np.asarray(states)
+    return (np.abs(states[:, 1] - states[:, 2]) > 1e-6) & (states[:, 0] < CHOICE_NEAR)
 
 
 @dataclass

@@ -19,7 +19,11 @@ from flappy.training import TrainConfig, TrainResult, train
 DEMO_EPISODES = 100  # fixed: BC's failure on hard is part of the lesson, and more data blurs it
 DEMO_SEED = 0
 BC_TRAIN = TrainConfig(steps=4000, batch_size=256, lr=1e-3, warmup_steps=0, final_lr_fraction=1.0)
-FM_TRAIN = TrainConfig(steps=2000, batch_size=256, lr=2e-3, warmup_steps=100, ema_decay=0.995)
+# Flow matching in 600 steps: the network's preconditioning (flappy.unet) makes the chunks' part of the loss
+# as large as the noise's, the pairs where the bird must pick a gap are drawn 8 times as often, and a short
+# schedule learns fastest without a weight average. Measured in benchmarks/RESULTS.md ("Flow matching's
+# training budget"): on the hard course 980 (955 to 992) over 3 seeds, and 271 with one Euler step.
+FM_TRAIN = TrainConfig(steps=600, batch_size=256, lr=3e-3, warmup_steps=100, choice_weight=8)
 
 # Problem 3: DAgger with the upper-gap expert as labeller, from a learner that saw very little. BC on the
 # upper-gap expert's 100 demonstrations flies every hard course (P1), and so does BC on the first 1000 of its

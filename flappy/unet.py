@@ -8,7 +8,10 @@ speed on a CPU and change no maths: signals are held channels-last (see
 ``TemporalConv``) and all FiLM parameters come from one Linear layer.
 
 ``TemporalNoisePredictor(x (B, 20), state (B, 4), t (B,)) -> (B, 20)`` wraps it
-with the shapes the course uses. Students are given this file; they do not edit it.
+with the shapes the course uses and, given the chunks' mean and spread, preconditions it
+(Karras et al., 2022): the velocity that would be exact for Gaussian chunks of that mean
+and spread is computed in closed form, and the U-Net learns the rest at unit scale. Students
+are given this file; they do not edit it.
 """
 
 from __future__ import annotations
@@ -214,10 +217,15 @@ class TemporalNoisePredictor(nn.Module):
         kernel_size: int = 5,
         blocks_per_stage: int = 2,
         state_embed_dim: int = 64,
+        chunk_mean: float | None = None,
+        chunk_std: float | None = None,
     ):
         super().__init__()
+        if (chunk_mean is None) != (chunk_std is None) or (chunk_std is not None and not chunk_std > 0):
+            raise ValueError(f"chunk_mean and chunk_std go together, chunk_std > 0; got {chunk_mean}, {chunk_std}")
         self.action_dim = action_dim
         self.state_dim = state_dim
+        self.chunk_mean, self.chunk_std = chunk_mean, chunk_std
         # A small MLP turns the 4 numbers into features the FiLM layers can use sharply
         # (which gap is nearer matters more than any single coordinate).
         self.state_encoder = nn.Sequential(
@@ -244,4 +252,19 @@ class TemporalNoisePredictor(nn.Module):
         if t.shape != (x.shape[0],):
             raise ValueError(f"t must have shape ({x.shape[0]},), got {tuple(t.shape)}")
         state = self.state_encoder(state.to(x.dtype) * 2.0 - 1.0)
-        return self.unet(x.unsqueeze(1), t, state).squeeze(1)
+        if self.chunk_std is None:
+            return self.unet(x.unsqueeze(1), t, state).squeeze(1)
+        return self._preconditioned(x, t, state)
+
+    def _preconditioned(self, x: torch.Tensor, t: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        # Karras et al.'s (2022) preconditioning, for the straight flow x_t = t x1 + (1 - t) noise:
+        # the linear part of the best velocity for chunks of mean m and spread s is computed here and the
+        # U-Net learns what is left, scaled to unit variance. The chunks' spread (about 0.14) is a
+        # seventh of the noise's, so without it that part is a fiftieth of the loss, learnt last.
+        m, s = self.chunk_mean, self.chunk_std
+        tt = t[:, None]
+        var = (tt * s) ** 2 + (1 - tt) ** 2
+        centred = x - tt * m
+        skip = (tt * s * s - (1 - tt)) / var
+        learnt = self.unet((centred / var.sqrt()).unsqueeze(1), t, state).squeeze(1)
+        return m + skip * centred + (s / var.sqrt()) * learnt

@@ -137,6 +137,20 @@ def test_every_pass_mark_a_notebook_or_the_docs_name_is_the_graders_own():
         assert said(rows[task]) == {mark}, rows[task]
 
 
+def test_the_flow_matching_training_the_notebooks_and_docs_name_is_the_graders_own():
+    """P2's task table and docs/grading.md say how long the grader trains flow matching: FM_TRAIN's steps."""
+    import re
+
+    from autograder.course.paths import P2_NOTEBOOK
+    from autograder.course.thresholds import FM_HARD_TRAIN
+
+    for folder in (SOURCE_DIR, RELEASE_DIR):
+        said = re.findall(r"the grader trains its own copy, for (\d+) steps", (folder / P2_NOTEBOOK).read_text())
+        assert said == [str(FM_HARD_TRAIN.steps)], (folder.name, said)
+    row = next(line for line in (ROOT / "docs" / "grading.md").read_text().splitlines() if "`test_fm_hard`" in line)
+    assert f"trained ({FM_HARD_TRAIN.steps} steps)" in row, row
+
+
 def test_the_cell_timeout_is_one_number_in_both_nbgrader_configs_and_the_docs():
     """The course's config grades with the cell timeout the students' config validates with, as the docs say."""
     import re

@@ -42,6 +42,10 @@ def test_train_config_validates_itself():
         TrainConfig(ema_decay=1.5)
     with pytest.raises(ValueError, match="warmup_steps"):
         TrainConfig(steps=10, warmup_steps=20)
+    with pytest.raises(ValueError, match="choice_weight"):
+        TrainConfig(choice_weight=0)
+    with pytest.raises(ValueError, match="choice_weight"):
+        TrainConfig(choice_weight=2.5)
     config = TrainConfig(steps=100, lr=1.0, warmup_steps=10, final_lr_fraction=0.1)
     assert config.lr_at(0) == pytest.approx(0.1) and config.lr_at(9) == pytest.approx(1.0)
     assert config.lr_at(99) == pytest.approx(0.1, abs=1e-3)
@@ -119,3 +123,98 @@ def test_the_channels_last_layers_compute_the_1d_convolutions():
     out = pointwise(to_signal_2d(x))
     expected = nn.functional.conv1d(x, pointwise.weight.unsqueeze(-1), pointwise.bias)
     assert out.shape == (3, 4, 1, 10) and torch.allclose(out.squeeze(2), expected, atol=1e-5)
+
+
+def _without_learnt_part(net: TemporalNoisePredictor) -> TemporalNoisePredictor:
+    """``net`` with its U-Net answering 0 everywhere: what is left is the preconditioning's own velocity."""
+    for p in net.unet.parameters():
+        nn.init.zeros_(p)
+    return net
+
+
+def test_the_preconditioned_velocity_is_the_best_one_for_gaussian_chunks():
+    # With the U-Net silent, the network's velocity is E[x1 - x0 | x_t] for chunks x1 ~ N(m, s^2) per
+    # height: the least-squares line through (x_t, x1 - x0), fitted here from samples at each time.
+    torch.manual_seed(0)
+    m, s = 0.5, 0.14
+    net = _without_learnt_part(TemporalNoisePredictor(chunk_mean=m, chunk_std=s, down_dims=(8, 16, 32)))
+    state = torch.rand(1, 4).expand(20000, 4)
+    for t in (0.0, 0.3, 0.7, 0.95):
+        x1, x0 = m + s * torch.randn(20000, 20), torch.randn(20000, 20)
+        x_t = t * x1 + (1 - t) * x0
+        a, b = x_t[:, 0], (x1 - x0)[:, 0]
+        slope = ((a - a.mean()) * (b - b.mean())).mean() / a.var()
+        fitted = b.mean() + slope * (a - a.mean())
+        with torch.no_grad():
+            velocity = net(x_t, state, t)[:, 0]
+        assert (velocity - fitted).abs().max() < 0.03, t
+
+
+def test_the_preconditioned_flow_carries_noise_to_the_chunks_spread():
+    # Integrating that velocity from noise ends on N(m, s^2): the straight flow of a Gaussian is exact.
+    torch.manual_seed(1)
+    m, s = 0.5, 0.14
+    net = _without_learnt_part(TemporalNoisePredictor(chunk_mean=m, chunk_std=s, down_dims=(8, 16, 32)))
+    x, state, steps = torch.randn(4000, 20), torch.rand(4000, 4), 200
+    with torch.no_grad():
+        for i in range(steps):
+            x = x + net(x, state, i / steps) / steps
+    assert abs(float(x.mean()) - m) < 0.01
+    assert abs(float(x.std()) - s) < 0.01
+
+
+def test_the_chunk_statistics_the_network_assumes_are_the_experts():
+    from flappy import recipes
+    from flappy.demos import collect_demos
+    from flappy.policies import CHUNK_MEAN, CHUNK_STD
+
+    for mode in ("easy", "hard"):
+        actions = collect_demos(mode, recipes.DEMO_EPISODES, recipes.DEMO_SEED, progress=False).actions
+        assert abs(float(actions.mean()) - CHUNK_MEAN) < 0.03, mode
+        assert abs(float(actions.std()) - CHUNK_STD) / CHUNK_STD < 0.25, mode
+
+
+def test_the_preconditioning_needs_both_statistics():
+    with pytest.raises(ValueError, match="chunk_mean and chunk_std go together"):
+        TemporalNoisePredictor(chunk_mean=0.5)
+    with pytest.raises(ValueError, match="chunk_std > 0"):
+        TemporalNoisePredictor(chunk_mean=0.5, chunk_std=0.0)
+
+
+def _drawn_states(states, actions, config):
+    seen = []
+
+    def recording(policy, batch_states, batch_actions):
+        seen.append(batch_states.clone())
+        return _mse(policy, batch_states, batch_actions)
+
+    train(_tiny(), recording, states, actions, config, progress=False)
+    return torch.cat(seen)
+
+
+def test_the_pairs_where_the_bird_picks_a_gap_are_drawn_choice_weight_times_as_often():
+    from flappy.demos import CHOICE_NEAR, choice_pairs
+
+    # 100 pairs: 20 approach a double pipe closely (gap 1 != gap 2, distance < CHOICE_NEAR), 80 do not
+    # (a single pipe, or a double pipe still far off).
+    states = torch.rand(100, 4) * 0.3
+    states[:, 2] = states[:, 1]
+    states[:20, 2] += 0.2
+    states[20:40, 0] = CHOICE_NEAR + 0.1
+    states[20:40, 2] += 0.2
+    assert choice_pairs(states.numpy()).sum() == 20
+    actions = torch.rand(100, 20)
+    config = TrainConfig(steps=400, batch_size=64, warmup_steps=0, choice_weight=5)
+    drawn = _drawn_states(states, actions, config)
+    share = float(choice_pairs(drawn.numpy()).mean())
+    assert share == pytest.approx(20 * 5 / (80 + 20 * 5), abs=0.02)
+    assert torch.equal(drawn, _drawn_states(states, actions, config))  # seeded
+
+
+def test_a_choice_weight_of_one_draws_the_batches_of_before():
+    # Trainings without the weight (BC, DAgger) draw exactly the minibatches they always drew.
+    states, actions = torch.rand(50, 4), torch.rand(50, 20)
+    config = TrainConfig(steps=5, batch_size=8, warmup_steps=0, seed=4)
+    indices = torch.Generator().manual_seed(4)
+    expected = torch.cat([states[torch.randint(50, (8,), generator=indices)] for _ in range(5)])
+    assert torch.equal(_drawn_states(states, actions, config), expected)

@@ -7,12 +7,13 @@ no longer found fails loudly instead of silently testing nothing.
 ``points`` lists only the tasks the entry changes; every other task keeps full marks.
 The end-to-end tasks (``test_bc_easy``, ``test_fm_hard``) are graded by behaviour, so
 their expected points are what the measured runs gave. One Euler step too many and
-tau + dt still fly the hard course, worse than the reference (876 and 878 against 995
-on the grading courses; 12 and 17 of 50 episodes crashed, nearly all into a pipe's
-edge: the samples overshoot or lag) but above the pass mark, so they lose only the
+tau + dt still fly the hard course, worse than the reference (884 and 869 against 960
+on the grading courses; 16 and 13 of 50 episodes crashed, all at a double pipe's edge:
+the samples overshoot or lag) but above the pass mark, so they lose only the
 points of ``test_fm_sample``. A missing clamp flies too (the samples stay inside
-[0, 1]); a wrong interpolate or loss trains a policy that crashes. A part that is wrong
-but still flies loses only the points of its own task.
+[0, 1]), and so does an interpolate that reuses one batch of noise on every call; any
+other wrong interpolate or loss trains a policy that crashes. A part that is wrong but
+still flies loses only the points of its own task.
 """
 
 from __future__ import annotations
@@ -118,8 +119,9 @@ BUGS = [
     _p2("noise_not_resampled", "fm_schedule", NOISE,
         "        if getattr(self, '_noise', None) is None or self._noise.shape != x1.shape:\n"
         "            self._noise = torch.randn_like(x1)\n        noise = self._noise\n",
-        "the same noise on every call: the policy learns one noise's path only", test_fm_interpolate=2,
-        test_fm_hard=0),
+        "the same noise on every call: the network sees 256 noises only, yet flies (46 of the 50 grading "
+        "courses to the end): its preconditioning carries any noise, so only interpolate's check finds it",
+        test_fm_interpolate=2),
     # -- loss ------------------------------------------------------------------
     _p2("rand_vs_randn_tau", "fm_loss", LOSS_T, LOSS_T.replace("torch.rand(", "torch.randn("),
         "tau drawn from N(0, 1)", test_fm_loss=2, test_fm_hard=0),

@@ -5,19 +5,20 @@ failing alternatives reach. Measured on 2 CPU cores with ``make bench-marks`` (5
 episodes, evaluation seed 1, ``GRADER_THREADS`` torch threads; the table is in
 benchmarks/RESULTS.md, "Pass marks"):
 
-* ``test_fm_hard`` — the reference trained as the notebook trains it (2000 steps):
-  995, 1000 and 940 for training seeds 0, 1, 2 (grading uses seed 0). The same
-  networks sampled with one Euler step, which collapses to the mean: 254, 546, 385;
-  BC on hard: 252 to 272. Pass mark 750.
+* ``test_fm_hard`` — the reference trained as the notebook trains it (``FM_TRAIN``, 600 steps):
+  960, 948 and 992 for training seeds 0, 1, 2 (grading uses seed 0). The same
+  networks sampled with one Euler step, which collapses to the mean: 227, 683, 262;
+  BC on hard: 240 to 300. Pass mark 750.
 * ``test_bc_easy`` — BC with the reference blanks: 1000 for every seed; pass mark 900.
 * ``test_dagger_hard`` — the grader's DAgger loop with the reference ``dagger_iteration``:
   1000 for training seeds 0, 1, 2; with the learner's own chunks as labels 199, 728, 309;
   with a random-gap labeller 199, 199, 255; the start alone (250 pairs) 255, 354, 249.
   Pass mark 900 (section "Pass marks, Problem 3").
 
-Grading trains for the notebook's 2000 steps: with 1500 the same seeds reached only
-945, 852 and 884, too close to the pass mark for a correct submission whose random
-draws come in another order.
+Grading trains for the notebook's steps, no fewer: the recipe was chosen as the shortest that
+flies a median of 950 or more over 3 seeds (benchmarks/RESULTS.md, "Flow matching's training
+budget"); with less, a correct submission whose random draws come in another order lands too
+close to the pass mark.
 """
 
 TRAIN_SEED = 0
