@@ -95,8 +95,8 @@ test-fast: $(STAMP) system-deps
 test-slow: $(STAMP) system-deps
 	$(RUN) $(PYTEST) -m "slow and not catalogue" --dist worksteal -v --durations=12
 
-# The catalogue entries make test leaves out (P2's nine that train their own policy, four to five minutes each on a
-# slow 2-core machine, two at a time; P3's, about a minute each) end to end:
+# The catalogue entries make test leaves out (P2's nine that train their own policy, 35 to 50 s each on 2 cores
+# at a 43 ms training step, two at a time; P3's, about a minute each) end to end:
 # after changing a check, a pass mark or the training the grader runs.
 test-catalogue: $(STAMP) system-deps
 	$(RUN) $(PYTEST) -m catalogue -q --durations=12

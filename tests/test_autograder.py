@@ -170,7 +170,7 @@ def test_catalogue_on_the_quick_tasks(submission, tmp_path):
 
 
 # Entries whose graded training is a policy of their own (the others behave as the reference
-# and share its training): four to five minutes each on a slow 2-core machine. `make test`
+# and share its training): 35 to 50 s each on 2 cores at a 43 ms training step. `make test`
 # runs two of P2's (velocity_sign fails the hard course, sum_not_mean passes it) and one of
 # P3's (labels_from_the_learner fails it; the reference's flight is graded by the answer-key
 # tests); `make test-catalogue` runs the others.

@@ -1,0 +1,115 @@
+"""How short BC's and DAgger's trainings can be: quality against training steps, over seeds.
+
+    python -m benchmarks.bench_train_budget [--bc-steps 1000 2000 4000] [--dagger-steps 500 1500] [--seeds 0 1 2]
+
+BC (the reference blanks of P1) on the easy course, the hard one and the upper-gap expert's hard
+demonstrations, evaluated on the notebook's 50 courses (seed 0) and the grader's (seed 1); DAgger as
+the grader runs it (its own learner, the reference ``dagger_iteration``), and the learner of DAgger's
+start alone (which must fail), on the grader's courses. Mean episode lengths, median over the seeds and
+each seed in brackets, with the training's own CPU seconds. Writes the "BC and DAgger's training
+budget" section of benchmarks/RESULTS.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from dataclasses import replace
+
+SECTION = "BC and DAgger's training budget"
+
+
+def _cell(values, fmt="{:.0f}") -> str:
+    return f"{fmt.format(statistics.median(values))} ({', '.join(fmt.format(v) for v in values)})"
+
+
+def bc_rows(steps_list, seeds) -> list[str]:
+    from benchmarks.results import reference_blanks
+    from flappy import evaluate, recipes
+    from flappy.demos import collect_demos
+
+    p1, _, _ = reference_blanks()
+    sets = {"easy": collect_demos("easy", recipes.DEMO_EPISODES, recipes.DEMO_SEED, progress=False),
+            "hard": collect_demos("hard", recipes.DEMO_EPISODES, recipes.DEMO_SEED, progress=False),
+            "hard, upper-gap expert": collect_demos("hard", recipes.DEMO_EPISODES, recipes.DEMO_SEED, rule="upper",
+                                                    progress=False)}
+    rows = []
+    for steps in steps_list:
+        config = replace(recipes.BC_TRAIN, steps=steps)
+        for name, demos in sets.items():
+            notebook, grader, cpu = [], [], []
+            for seed in seeds:
+                started = time.process_time()
+                policy, _ = recipes.train_bc(p1, demos.mode, seed, config=config, progress=False, demos=demos)
+                cpu.append(time.process_time() - started)
+                notebook.append(evaluate(policy, demos.mode, 50, seed=0, progress=False).mean)
+                grader.append(evaluate(policy, demos.mode, 50, seed=1, progress=False).mean)
+            rows.append(f"| BC, {name} | {steps} | {_cell(cpu, '{:.1f}')} | {_cell(notebook)} | {_cell(grader)} |")
+            print(rows[-1], flush=True)
+    return rows
+
+
+def dagger_rows(steps_list, seeds) -> list[str]:
+    import torch
+
+    from autograder.course import thresholds
+    from autograder.grading.checks.dagger_hard import dagger_with
+    from autograder.grading.checks.dagger_reference import GradersLearner, squared_error
+    from benchmarks.results import reference_blanks
+    from flappy import evaluate, recipes
+    from flappy.progress import silenced
+    from flappy.training import train
+
+    *_, p3 = reference_blanks()
+    rows = []
+    for steps in steps_list:
+        config = replace(recipes.DAGGER, train=replace(recipes.DAGGER_TRAIN, steps=steps))
+        loop, start, cpu = [], [], []
+        for seed in seeds:
+            started = time.process_time()
+            with silenced():
+                loop.append(dagger_with(p3, config, seed)[0].mean)
+            cpu.append(time.process_time() - started)
+            states, actions = recipes.start_of_dagger(progress=False)
+            torch.manual_seed(seed)
+            learner = GradersLearner()
+            train(learner, squared_error, states, actions, config.train, progress=False)
+            start.append(evaluate(learner, "hard", 50, seed=thresholds.EVAL_SEED, progress=False).mean)
+        rows.append(f"| DAgger, the grader's loop (every training) | {steps} | {_cell(cpu, '{:.1f}')} (the loop) | — | "
+                    f"{_cell(loop)} |")
+        rows.append(f"| DAgger's start alone ({recipes.DAGGER_START_PAIRS} pairs): must fail | {steps} | — | — | "
+                    f"{_cell(start)} |")
+        print(*rows[-2:], sep="\n", flush=True)
+    return rows
+
+
+def main() -> None:
+    import torch
+
+    from autograder.course import thresholds
+    from benchmarks.results import machine_line, write_section
+
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--bc-steps", type=int, nargs="*", default=[1000, 2000, 4000])
+    parser.add_argument("--dagger-steps", type=int, nargs="*", default=[500, 1500])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    args = parser.parse_args()
+    torch.set_num_threads(thresholds.GRADER_THREADS)
+    rows = bc_rows(args.bc_steps, args.seeds) + dagger_rows(args.dagger_steps, args.seeds)
+    body = "\n".join([
+        machine_line(),
+        "",
+        f"Command: `python -m benchmarks.bench_train_budget --seeds {' '.join(map(str, args.seeds))}`. Mean episode "
+        "length over 50 courses, median over the training seeds and each seed in brackets; CPU is the training's "
+        "own process time (for DAgger, the whole loop: its trainings, rollouts and labels).",
+        "",
+        "| policy | training steps | CPU s | notebook courses | grader's courses |",
+        "|---|---|---|---|---|",
+        *rows,
+    ])
+    write_section(SECTION, body)
+
+
+if __name__ == "__main__":
+    main()
