@@ -18,7 +18,9 @@ from flappy.training import TrainConfig, TrainResult, train
 
 DEMO_EPISODES = 100  # fixed: BC's failure on hard is part of the lesson, and more data blurs it
 DEMO_SEED = 0
-BC_TRAIN = TrainConfig(steps=4000, batch_size=256, lr=1e-3, warmup_steps=0, final_lr_fraction=1.0)
+# BC in 1000 steps: as many as BC needs to fly every easy course and every hard one of the upper-gap expert, over
+# 3 seeds (benchmarks/RESULTS.md, "BC and DAgger's training budget"); on the hard course it crashes at any length.
+BC_TRAIN = TrainConfig(steps=1000, batch_size=256, lr=1e-3, warmup_steps=0, final_lr_fraction=1.0)
 # Flow matching in 600 steps: the network's preconditioning (flappy.unet) makes the chunks' part of the loss
 # as large as the noise's, the pairs where the bird must pick a gap are drawn 8 times as often, and a short
 # schedule learns fastest without a weight average. Measured in benchmarks/RESULTS.md ("Flow matching's
@@ -31,7 +33,9 @@ FM_TRAIN = TrainConfig(steps=600, batch_size=256, lr=3e-3, warmup_steps=100, cho
 # benchmarks/RESULTS.md ("Problem 3").
 DAGGER_RULE = "upper"
 DAGGER_START_PAIRS = 250
-DAGGER_TRAIN = TrainConfig(steps=1500, batch_size=256, lr=1e-3, warmup_steps=0, final_lr_fraction=1.0)
+# 500 steps a training: DAgger's last learner still flies every grading course over 3 seeds, and its start alone
+# still crashes (benchmarks/RESULTS.md, "BC and DAgger's training budget").
+DAGGER_TRAIN = TrainConfig(steps=500, batch_size=256, lr=1e-3, warmup_steps=0, final_lr_fraction=1.0)
 DAGGER = DaggerConfig(iterations=3, episodes_per_iteration=2, beta0=0.5, beta_decay=0.5, mode="hard", seed=0,
                       train=DAGGER_TRAIN)
 
