@@ -96,7 +96,11 @@ def dagger_marks(seeds) -> None:
                     for name in rows if name != "start"}
         for train_seed in seeds:
             for name, defs in variants.items():
-                rows[name].append(dagger_with(defs, recipes.DAGGER, train_seed)[0].mean)
+                try:
+                    rows[name].append(dagger_with(defs, recipes.DAGGER, train_seed)[0].mean)
+                except AssertionError as refused:  # the check's own refusal, e.g. fewer pairs than it was given
+                    print(f"{name}, seed {train_seed}: {refused}", flush=True)
+                    rows[name].append(0.0)
             states, actions = recipes.start_of_dagger(progress=False)
             torch.manual_seed(train_seed)
             learner = GradersLearner()
@@ -122,7 +126,8 @@ def dagger_marks(seeds) -> None:
         line("the reference", "reference", f"test_dagger_hard: ≥ {thresholds.DAGGER_HARD_MIN_MEAN:g}"),
         line("labels_from_the_learner (the learner's own chunks)", "labels_from_the_learner", "must fail"),
         line("random_expert_labels (a random-gap labeller)", "random_expert_labels", "must fail"),
-        line("only_the_last_iteration (no aggregation)", "only_the_last_iteration", "either: Task 2 grades it"),
+        line("only_the_last_iteration (no aggregation; 0 where the check refused its data, fewer pairs than it was "
+             "given)", "only_the_last_iteration", "either: Task 2 grades it"),
         line(f"none: the start, {recipes.DAGGER_START_PAIRS} pairs, no iteration", "start", "must fail"),
     ])
     write_section("Pass marks, Problem 3", body)

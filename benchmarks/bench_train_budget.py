@@ -24,7 +24,7 @@ def _cell(values, fmt="{:.0f}") -> str:
     return f"{fmt.format(statistics.median(values))} ({', '.join(fmt.format(v) for v in values)})"
 
 
-def bc_rows(steps_list, seeds) -> list[str]:
+def bc_rows(steps_list, seeds, choice_weight: int = 1) -> list[str]:
     from benchmarks.results import reference_blanks
     from flappy import evaluate, recipes
     from flappy.demos import collect_demos
@@ -34,9 +34,11 @@ def bc_rows(steps_list, seeds) -> list[str]:
             "hard": collect_demos("hard", recipes.DEMO_EPISODES, recipes.DEMO_SEED, progress=False),
             "hard, upper-gap expert": collect_demos("hard", recipes.DEMO_EPISODES, recipes.DEMO_SEED, rule="upper",
                                                     progress=False)}
+    if choice_weight > 1:  # flow matching's weighting, for BC: does it change BC's answer at a double pipe?
+        sets = {f"hard, the pairs at a double pipe {choice_weight}x as often": sets["hard"]}
     rows = []
     for steps in steps_list:
-        config = replace(recipes.BC_TRAIN, steps=steps)
+        config = replace(recipes.BC_TRAIN, steps=steps, choice_weight=choice_weight)
         for name, demos in sets.items():
             notebook, grader, cpu = [], [], []
             for seed in seeds:
@@ -84,6 +86,25 @@ def dagger_rows(steps_list, seeds) -> list[str]:
     return rows
 
 
+def _key(row: str) -> tuple[str, str]:
+    return tuple(cell.strip() for cell in row.strip("|").split("|")[:2])
+
+
+def _merged(rows: list[str]) -> list[str]:
+    """The section's earlier rows, each replaced by this run's row of the same policy and steps, then the new ones."""
+    import re
+
+    from benchmarks.results import RESULTS
+
+    old = RESULTS.read_text() if RESULTS.exists() else ""
+    found = re.search(rf"^## {re.escape(SECTION)}\n(.*?)(?=^## |\Z)", old, re.S | re.M)
+    kept = [line for line in (found.group(1).splitlines() if found else [])
+            if line.startswith("| ") and not line.startswith("| policy") and not line.startswith("|---")]
+    fresh = {_key(row): row for row in rows}
+    merged = [fresh.pop(_key(line), line) for line in kept]
+    return merged + [row for row in rows if _key(row) in fresh]
+
+
 def main() -> None:
     import torch
 
@@ -94,9 +115,12 @@ def main() -> None:
     parser.add_argument("--bc-steps", type=int, nargs="*", default=[1000, 2000, 4000])
     parser.add_argument("--dagger-steps", type=int, nargs="*", default=[500, 1500])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--bc-choice-weight", type=int, default=1,
+                        help="BC on hard only, with flow matching's weighting of the pairs at a double pipe")
     args = parser.parse_args()
     torch.set_num_threads(thresholds.GRADER_THREADS)
-    rows = bc_rows(args.bc_steps, args.seeds) + dagger_rows(args.dagger_steps, args.seeds)
+    rows = bc_rows(args.bc_steps, args.seeds, args.bc_choice_weight) + dagger_rows(args.dagger_steps, args.seeds)
+    rows = _merged(rows)
     body = "\n".join([
         machine_line(),
         "",

@@ -33,9 +33,10 @@ FM_TRAIN = TrainConfig(steps=600, batch_size=256, lr=3e-3, warmup_steps=100, cho
 # benchmarks/RESULTS.md ("Problem 3").
 DAGGER_RULE = "upper"
 DAGGER_START_PAIRS = 250
-# 500 steps a training: DAgger's last learner still flies every grading course over 3 seeds, and its start alone
-# still crashes (benchmarks/RESULTS.md, "BC and DAgger's training budget").
-DAGGER_TRAIN = TrainConfig(steps=500, batch_size=256, lr=1e-3, warmup_steps=0, final_lr_fraction=1.0)
+# 1500 steps a training. With 500 the grader's loop still ends at 1000 over 3 seeds and the start alone still
+# crashes, but the notebook's first DAgger learner flies only 613 and falls below BC on as many of the expert's
+# pairs (benchmarks/RESULTS.md, "BC and DAgger's training budget"): the lesson's own figure needs the 1500.
+DAGGER_TRAIN = TrainConfig(steps=1500, batch_size=256, lr=1e-3, warmup_steps=0, final_lr_fraction=1.0)
 DAGGER = DaggerConfig(iterations=3, episodes_per_iteration=2, beta0=0.5, beta_decay=0.5, mode="hard", seed=0,
                       train=DAGGER_TRAIN)
 

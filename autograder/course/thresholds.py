@@ -8,7 +8,7 @@ benchmarks/RESULTS.md, "Pass marks"):
 * ``test_fm_hard`` — the reference trained as the notebook trains it (``FM_TRAIN``, 600 steps):
   960, 948 and 992 for training seeds 0, 1, 2 (grading uses seed 0). The same
   networks sampled with one Euler step, which collapses to the mean: 227, 683, 262;
-  BC on hard: 240 to 300. Pass mark 750.
+  BC on hard: 199 to 299. Pass mark 750.
 * ``test_bc_easy`` — BC with the reference blanks: 1000 for every seed; pass mark 900.
 * ``test_dagger_hard`` — the grader's DAgger loop with the reference ``dagger_iteration``:
   1000 for training seeds 0, 1, 2; with the learner's own chunks as labels 199, 728, 309;
