@@ -1,10 +1,11 @@
-"""How long each answer key takes top to bottom, as a student's Run All: one torch thread, a fresh cache.
+"""How long each notebook takes top to bottom: the answer key, and a student's Run All of the right answers.
 
     python -m benchmarks.bench_notebooks [--only p2_flow_matching.ipynb ...]
 
 Executes the instructor notebooks of ``source/`` with nbclient (as ``make solutions`` does, but
-keeps nothing: ``solutions/`` is not touched), with no demonstrations cached, so that the figure
-is a first Run All's. The notebooks compute with ``flappy.threads.COURSE_THREADS``. Writes the
+keeps nothing: ``solutions/`` is not touched; their hidden checks train the grader's policies
+too), then the release notebooks with the reference answers filled in (what a student who got
+every task right runs), each with no demonstrations cached, so that the figure is a first Run All's. The notebooks compute with ``flappy.threads.COURSE_THREADS``. Writes the
 "Notebooks" section of benchmarks/RESULTS.md with ``make bench``'s training step measured right
 before, to set the figures beside another machine's.
 """
@@ -13,22 +14,24 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import tempfile
 import time
+from pathlib import Path
 
 from autograder.course.paths import ASSIGNMENT, NOTEBOOKS, ROOT, tool_env
+from autograder.course.upkeep import fill_reference_answers
 from benchmarks.bench_demo import training_step
 from benchmarks.results import machine_line, write_section
 
 
-def run_all(name: str, cache: str) -> float:
-    """Wall seconds of one notebook of ``source/`` executed top to bottom; raises if a cell fails."""
+def run_all(folder: Path, name: str, cache: str) -> float:
+    """Wall seconds of notebook ``name`` of ``folder`` executed top to bottom; raises if a cell fails."""
     import nbformat
     from nbclient import NotebookClient
 
-    source = ROOT / "source" / ASSIGNMENT
-    notebook = nbformat.read(source / name, as_version=4)
-    client = NotebookClient(notebook, timeout=900, kernel_name="python3", resources={"metadata": {"path": str(source)}})
+    notebook = nbformat.read(folder / name, as_version=4)
+    client = NotebookClient(notebook, timeout=900, kernel_name="python3", resources={"metadata": {"path": str(folder)}})
     started = time.perf_counter()
     client.execute(env=tool_env(FLAPPY_CACHE_DIR=cache))
     seconds = time.perf_counter() - started
@@ -44,20 +47,26 @@ def main() -> None:
     parser.add_argument("--only", nargs="+", choices=NOTEBOOKS, default=list(NOTEBOOKS))
     args = parser.parse_args()
     step = training_step()
+    answered = Path(tempfile.mkdtemp(prefix="bench-notebooks-release-"))
+    for name in NOTEBOOKS:  # all three: P2 and P3 read Problem 1's answers from the notebook beside them
+        shutil.copy(ROOT / "release" / ASSIGNMENT / name, answered / name)
+        fill_reference_answers(answered / name)
     rows = []
     for name in args.only:
-        cache = tempfile.mkdtemp(prefix="bench-notebooks-cache-")
-        seconds = run_all(name, cache)
-        rows.append(f"| `{name}` | {seconds:.0f} s | {seconds / 60:.1f} min |")
+        key = run_all(ROOT / "source" / ASSIGNMENT, name, tempfile.mkdtemp(prefix="bench-notebooks-cache-"))
+        student = run_all(answered, name, tempfile.mkdtemp(prefix="bench-notebooks-cache-"))
+        rows.append(f"| `{name}` | {key:.0f} s ({key / 60:.1f} min) | {student:.0f} s ({student / 60:.1f} min) |")
         print(rows[-1], flush=True)
     body = "\n".join([
         machine_line(),
         f"`make bench`'s training step right before: {step}.",
         "",
-        "Command: `python -m benchmarks.bench_notebooks` (each answer key of `source/` top to bottom with nbclient, "
-        f"one torch thread, no demonstrations cached; {os.cpu_count()} cores, nothing else running).",
+        f"Command: `python -m benchmarks.bench_notebooks --only {' '.join(args.only)}` (top to bottom with nbclient: "
+        "the answer key of `source/`, then the release notebook with the reference answers filled in; one torch "
+        f"thread, no demonstrations cached; {os.cpu_count()} cores, nothing else running).",
         "",
-        "| notebook | wall | |",
+        "| notebook | the answer key (its hidden checks run too) | the release with the reference answers (a student's "
+        "Run All) |",
         "|---|---|---|",
         *rows,
     ])

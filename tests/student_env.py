@@ -22,7 +22,7 @@ from pathlib import Path
 from filelock import FileLock
 
 from autograder.course import student_bundle
-from autograder.course.paths import ASSIGNMENT, SOURCE_DIR
+from autograder.course.paths import ASSIGNMENT
 
 READY = "installed.json"  # written last: the environment is complete
 FAILED = "install-failed.txt"  # written when the install failed, so a second worker does not try again
@@ -102,19 +102,3 @@ def student_environment(folder: Path) -> StudentEnvironment:
         return StudentEnvironment(wheel, archive, home, seconds)
 
 
-def fill_reference_answers(release: Path, written: bool = True) -> None:
-    """Put the reference answers of ``source/`` into the answer cells of a release notebook, in place.
-
-    ``written=False`` fills only the code tasks' cells and leaves the written answers as released.
-    """
-    source = json.loads((SOURCE_DIR / release.name).read_text())
-    answers = {c["metadata"]["nbgrader"]["grade_id"]: c["source"] for c in source["cells"]
-               if c["metadata"].get("nbgrader", {}).get("solution") and (written or c["cell_type"] == "code")}
-    notebook = json.loads(release.read_text())
-    for cell in notebook["cells"]:
-        grade_id = cell["metadata"].get("nbgrader", {}).get("grade_id")
-        if grade_id in answers:
-            text = "".join(answers[grade_id])
-            cell["source"] = "".join(line for line in text.splitlines(keepends=True)
-                                     if line.strip() not in ("### BEGIN SOLUTION", "### END SOLUTION"))
-    release.write_text(json.dumps(notebook, indent=1))

@@ -29,9 +29,10 @@ from pathlib import Path
 
 import pytest
 
+from autograder.course.upkeep import fill_reference_answers
 from flappy.demos import cache_path, prepare_demos
 from flappy.recipes import BEFORE_THE_STUDIES_DEMOS, LESSON_DEMOS
-from student_env import fill_reference_answers, student_shell
+from student_env import student_shell
 
 pytestmark = pytest.mark.slow
 

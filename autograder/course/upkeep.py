@@ -143,6 +143,24 @@ def execute_solutions(root: Path = ROOT, timeout: int = 600, only: list[str] | N
         print(f"executed {name} in {seconds:.0f} s -> {target.relative_to(root) / name}")
 
 
+def fill_reference_answers(release: Path, written: bool = True, root: Path = ROOT) -> None:
+    """Put the reference answers of ``source/`` into the answer cells of a release notebook, in place.
+
+    ``written=False`` fills only the code tasks' cells and leaves the written answers as released.
+    """
+    source = json.loads((root / "source" / ASSIGNMENT / release.name).read_text())
+    answers = {c["metadata"]["nbgrader"]["grade_id"]: c["source"] for c in source["cells"]
+               if c["metadata"].get("nbgrader", {}).get("solution") and (written or c["cell_type"] == "code")}
+    notebook = json.loads(release.read_text())
+    for cell in notebook["cells"]:
+        grade_id = cell["metadata"].get("nbgrader", {}).get("grade_id")
+        if grade_id in answers:
+            text = "".join(answers[grade_id])
+            cell["source"] = "".join(line for line in text.splitlines(keepends=True)
+                                     if line.strip() not in ("### BEGIN SOLUTION", "### END SOLUTION"))
+    release.write_text(json.dumps(notebook, indent=1))
+
+
 def _write_json_atomically(path: Path, notebook: dict) -> None:
     with atomic_open(path) as handle:
         json.dump(notebook, handle, indent=1, ensure_ascii=False)
