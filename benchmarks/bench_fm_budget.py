@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import statistics
 import time
 from dataclasses import replace
@@ -67,7 +66,7 @@ def run(config: dict, seeds: list[int], threads: int, down_dims: tuple[int, ...]
 
 
 def main() -> None:
-    from benchmarks.results import RESULTS, machine_line, write_section
+    from benchmarks.results import machine_line, section_lines, write_section
 
     parser = argparse.ArgumentParser()
     parser.add_argument("--config", default="{}", help="TrainConfig fields that differ from FM_TRAIN, as JSON")
@@ -88,9 +87,7 @@ def main() -> None:
                         **({"plain": True} if args.plain else {})})
     row = (f"| `{shown}` | {args.threads} | {each('train_cpu')} | {each('notebook')} | {each('grader')} | "
            f"{each('one_step')} | {args.label} |")
-    old = RESULTS.read_text() if RESULTS.exists() else ""
-    found = re.search(rf"^## {re.escape(SECTION)}\n(.*?)(?=^## |\Z)", old, re.S | re.M)
-    kept = [line for line in (found.group(1).splitlines() if found else []) if line.startswith("| `")]
+    kept = [line for line in section_lines(SECTION) if line.startswith("| `")]
     intro = (f"{machine_line()}\n\nCommand: `python -m benchmarks.bench_fm_budget --config JSON` (one row per "
              "run, appended). Mean episode length over 50 hard courses, median over the training seeds and each "
              "seed in brackets; train CPU is the training's own process time; the machine's training step is "

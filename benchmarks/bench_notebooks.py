@@ -16,29 +16,19 @@ import argparse
 import os
 import shutil
 import tempfile
-import time
 from pathlib import Path
 
 from autograder.course.paths import ASSIGNMENT, NOTEBOOKS, ROOT, tool_env
-from autograder.course.upkeep import fill_reference_answers
+from autograder.course.upkeep import fill_reference_answers, run_top_to_bottom
 from benchmarks.bench_demo import training_step
 from benchmarks.results import machine_line, write_section
 
 
 def run_all(folder: Path, name: str, cache: str) -> float:
     """Wall seconds of notebook ``name`` of ``folder`` executed top to bottom; raises if a cell fails."""
-    import nbformat
-    from nbclient import NotebookClient
-
-    notebook = nbformat.read(folder / name, as_version=4)
-    client = NotebookClient(notebook, timeout=900, kernel_name="python3", resources={"metadata": {"path": str(folder)}})
-    started = time.perf_counter()
-    client.execute(env=tool_env(FLAPPY_CACHE_DIR=cache))
-    seconds = time.perf_counter() - started
-    failed = [cell.get("id") for cell in notebook.cells for output in cell.get("outputs", [])
-              if output.get("output_type") == "error"]
+    _, seconds, failed = run_top_to_bottom(folder / name, 900, tool_env(FLAPPY_CACHE_DIR=cache))
     if failed:
-        raise SystemExit(f"{name} raised in cells {', '.join(map(str, failed))}")
+        raise SystemExit(f"{name} raised:\n" + "\n".join(failed))
     return seconds
 
 

@@ -77,6 +77,18 @@ def mark_row(label: str, means, mark: str) -> str:
     return f"| {label} | {values} | {statistics.median(means):.0f} | {mark} |"
 
 
+def start_alone(config, seed: int) -> float:
+    """Mean length on the grading courses of the grader's learner trained on DAgger's start alone (``config``)."""
+    from autograder.grading.checks.dagger_reference import GradersLearner, squared_error
+    from flappy.training import train
+
+    states, actions = recipes.start_of_dagger(progress=False)
+    torch.manual_seed(seed)
+    learner = GradersLearner()
+    train(learner, squared_error, states, actions, config, progress=False)
+    return evaluate(learner, "hard", 50, seed=thresholds.EVAL_SEED, progress=False).mean
+
+
 def dagger_marks(seeds) -> None:
     """The grader's DAgger with the reference and with the labelling bugs, per training seed."""
     import tempfile
@@ -84,9 +96,7 @@ def dagger_marks(seeds) -> None:
 
     from autograder.course.bugs import ALL
     from autograder.grading.checks.dagger_hard import dagger_with
-    from autograder.grading.checks.dagger_reference import GradersLearner, squared_error
     from flappy.notebook_loader import load_notebook
-    from flappy.training import train
 
     *_, p3 = reference_blanks()
     rows = {"reference": [], "labels_from_the_learner": [], "random_expert_labels": [], "only_the_last_iteration": [],
@@ -101,11 +111,7 @@ def dagger_marks(seeds) -> None:
                 except AssertionError as refused:  # the check's own refusal, e.g. fewer pairs than it was given
                     print(f"{name}, seed {train_seed}: {refused}", flush=True)
                     rows[name].append(0.0)
-            states, actions = recipes.start_of_dagger(progress=False)
-            torch.manual_seed(train_seed)
-            learner = GradersLearner()
-            train(learner, squared_error, states, actions, recipes.DAGGER.train, progress=False)
-            rows["start"].append(evaluate(learner, "hard", 50, seed=thresholds.EVAL_SEED, progress=False).mean)
+            rows["start"].append(start_alone(recipes.DAGGER.train, train_seed))
             print({k: v[-1] for k, v in rows.items()}, flush=True)
 
     def line(label, key, mark):

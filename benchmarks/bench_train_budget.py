@@ -30,12 +30,11 @@ def bc_rows(steps_list, seeds, choice_weight: int = 1) -> list[str]:
     from flappy.demos import collect_demos
 
     p1, _, _ = reference_blanks()
-    sets = {"easy": collect_demos("easy", recipes.DEMO_EPISODES, recipes.DEMO_SEED, progress=False),
-            "hard": collect_demos("hard", recipes.DEMO_EPISODES, recipes.DEMO_SEED, progress=False),
-            "hard, upper-gap expert": collect_demos("hard", recipes.DEMO_EPISODES, recipes.DEMO_SEED, rule="upper",
-                                                    progress=False)}
+    kinds = {"easy": ("easy", "random"), "hard": ("hard", "random"), "hard, upper-gap expert": ("hard", "upper")}
     if choice_weight > 1:  # flow matching's weighting, for BC: does it change BC's answer at a double pipe?
-        sets = {f"hard, the pairs at a double pipe {choice_weight}x as often": sets["hard"]}
+        kinds = {f"hard, the pairs at a double pipe {choice_weight}x as often": ("hard", "random")}
+    sets = {name: collect_demos(mode, recipes.DEMO_EPISODES, recipes.DEMO_SEED, rule=rule, progress=False)
+            for name, (mode, rule) in kinds.items()}
     rows = []
     for steps in steps_list:
         config = replace(recipes.BC_TRAIN, steps=steps, choice_weight=choice_weight)
@@ -53,15 +52,11 @@ def bc_rows(steps_list, seeds, choice_weight: int = 1) -> list[str]:
 
 
 def dagger_rows(steps_list, seeds) -> list[str]:
-    import torch
-
-    from autograder.course import thresholds
     from autograder.grading.checks.dagger_hard import dagger_with
-    from autograder.grading.checks.dagger_reference import GradersLearner, squared_error
+    from benchmarks.bench_pass_marks import start_alone
     from benchmarks.results import reference_blanks
-    from flappy import evaluate, recipes
+    from flappy import recipes
     from flappy.progress import silenced
-    from flappy.training import train
 
     *_, p3 = reference_blanks()
     rows = []
@@ -73,11 +68,7 @@ def dagger_rows(steps_list, seeds) -> list[str]:
             with silenced():
                 loop.append(dagger_with(p3, config, seed)[0].mean)
             cpu.append(time.process_time() - started)
-            states, actions = recipes.start_of_dagger(progress=False)
-            torch.manual_seed(seed)
-            learner = GradersLearner()
-            train(learner, squared_error, states, actions, config.train, progress=False)
-            start.append(evaluate(learner, "hard", 50, seed=thresholds.EVAL_SEED, progress=False).mean)
+            start.append(start_alone(config.train, seed))
         rows.append(f"| DAgger, the grader's loop (every training) | {steps} | {_cell(cpu, '{:.1f}')} (the loop) | — | "
                     f"{_cell(loop)} |")
         rows.append(f"| DAgger's start alone ({recipes.DAGGER_START_PAIRS} pairs): must fail | {steps} | — | — | "
@@ -92,13 +83,9 @@ def _key(row: str) -> tuple[str, str]:
 
 def _merged(rows: list[str]) -> list[str]:
     """The section's earlier rows, each replaced by this run's row of the same policy and steps, then the new ones."""
-    import re
+    from benchmarks.results import section_lines
 
-    from benchmarks.results import RESULTS
-
-    old = RESULTS.read_text() if RESULTS.exists() else ""
-    found = re.search(rf"^## {re.escape(SECTION)}\n(.*?)(?=^## |\Z)", old, re.S | re.M)
-    kept = [line for line in (found.group(1).splitlines() if found else [])
+    kept = [line for line in section_lines(SECTION)
             if line.startswith("| ") and not line.startswith("| policy") and not line.startswith("|---")]
     fresh = {_key(row): row for row in rows}
     merged = [fresh.pop(_key(line), line) for line in kept]

@@ -40,11 +40,21 @@ def median_row(label: str, values, fmt: str = "{:.2f}", unit: str = "", *extra: 
     return "| " + " | ".join(cells) + " |"
 
 
+def _section(title: str) -> re.Pattern:
+    return re.compile(rf"^## {re.escape(title)}\n(.*?)(?=^## |\Z)", re.S | re.M)
+
+
+def section_lines(title: str) -> list[str]:
+    """The lines of the ``## title`` section of RESULTS.md as it is now (none where it has no such section)."""
+    found = _section(title).search(RESULTS.read_text()) if RESULTS.exists() else None
+    return found.group(1).splitlines() if found else []
+
+
 def write_section(title: str, body: str) -> None:
     """Replace (or append) the ``## title`` section of RESULTS.md, atomically."""
     text = RESULTS.read_text() if RESULTS.exists() else HEADER
     block = f"## {title}\n\n{body.strip()}\n"
-    pattern = re.compile(rf"^## {re.escape(title)}\n.*?(?=^## |\Z)", re.S | re.M)
+    pattern = _section(title)
     text = pattern.sub(lambda m: block + "\n", text) if pattern.search(text) else text.rstrip() + "\n\n" + block
     with atomic_open(RESULTS) as handle:
         handle.write(text.rstrip() + "\n")

@@ -95,7 +95,7 @@ def train(policy: torch.nn.Module, loss_fn, states, actions, config: TrainConfig
         raise ValueError("the policy has no trainable parameters: does its network live in an nn.Module attribute?")
     device = parameters[0].device
     states, actions = states.to(device), actions.to(device)
-    # foreach: one call per step for all the weights, not one per tensor; the same numbers, a tenth less time.
+    # foreach: one call per step for all the weights, not one per tensor; the same numbers, about 6 % less time.
     optimizer = torch.optim.Adam(parameters, lr=config.lr, foreach=True)
     ema = _EMA(policy, config.ema_decay) if config.ema_decay else None
     batches = torch.Generator().manual_seed(config.seed)
@@ -109,9 +109,7 @@ def train(policy: torch.nn.Module, loss_fn, states, actions, config: TrainConfig
             for step in range(config.steps):
                 for group in optimizer.param_groups:
                     group["lr"] = config.lr_at(step)
-                index = torch.randint(len(states) if pool is None else len(pool), (config.batch_size,),
-                                      generator=batches)
-                index = (index if pool is None else pool[index]).to(device)
+                index = pool[torch.randint(len(pool), (config.batch_size,), generator=batches)].to(device)
                 loss = loss_fn(policy, states[index], actions[index])
                 _check_loss(loss)
                 optimizer.zero_grad(set_to_none=True)
@@ -132,15 +130,16 @@ def train(policy: torch.nn.Module, loss_fn, states, actions, config: TrainConfig
     return result
 
 
-def _drawn_from(states: torch.Tensor, choice_weight: int) -> torch.Tensor | None:
-    """The indices minibatches are drawn from, ``(M,)``: every pair once, the choice pairs ``choice_weight``
-    times; None where every pair counts once (drawn as before, so such trainings are unchanged)."""
+def _drawn_from(states: torch.Tensor, choice_weight: int) -> torch.Tensor:
+    """The indices minibatches are drawn from, ``(M,)``: every pair once, then the choice pairs
+    ``choice_weight - 1`` more times. At weight 1 that is ``arange(N)``, so the draws are those of before."""
+    every = torch.arange(len(states))
     if choice_weight == 1:
-        return None
+        return every
     from flappy.demos import choice_pairs
 
     chosen = torch.from_numpy(choice_pairs(states.cpu().numpy())).nonzero().flatten()
-    return torch.cat([torch.arange(len(states)), chosen.repeat(choice_weight - 1)])
+    return torch.cat([every, chosen.repeat(choice_weight - 1)])
 
 
 def _check_loss(loss) -> None:

@@ -264,7 +264,8 @@ class TemporalNoisePredictor(nn.Module):
         m, s = self.chunk_mean, self.chunk_std
         tt = t[:, None]
         var = (tt * s) ** 2 + (1 - tt) ** 2
+        spread = var.sqrt()
         centred = x - tt * m
         skip = (tt * s * s - (1 - tt)) / var
-        learnt = self.unet((centred / var.sqrt()).unsqueeze(1), t, state).squeeze(1)
-        return m + skip * centred + (s / var.sqrt()) * learnt
+        learnt = self.unet((centred / spread).unsqueeze(1), t, state).squeeze(1)
+        return m + skip * centred + (s / spread) * learnt

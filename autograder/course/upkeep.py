@@ -113,11 +113,27 @@ def stale_release(root: Path = ROOT) -> list[str]:
     return stale
 
 
-def execute_solutions(root: Path = ROOT, timeout: int = 600, only: list[str] | None = None) -> None:
-    """Execute each source notebook (those of ``only``, if given) top to bottom and save it, outputs included,
-    in ``solutions/``."""
+def run_top_to_bottom(path: Path, timeout: int, env: dict):
+    """Execute the notebook at ``path`` in its own folder, as Run All does: ``(notebook, wall seconds, errors)``,
+    the errors as ``"cell id: name: value"`` lines (the cells tagged raises-exception let it go on past them)."""
     import nbformat
     from nbclient import NotebookClient
+
+    notebook = nbformat.read(path, as_version=4)
+    client = NotebookClient(notebook, timeout=timeout, kernel_name="python3",
+                            resources={"metadata": {"path": str(path.parent)}})
+    start = time.perf_counter()
+    client.execute(env=env)
+    seconds = time.perf_counter() - start
+    failed = [f"{cell.get('id')}: {output.ename}: {output.evalue}" for cell in notebook.cells
+              for output in cell.get("outputs", []) if output.get("output_type") == "error"]
+    return notebook, seconds, failed
+
+
+def execute_solutions(root: Path = ROOT, timeout: int = 600, only: list[str] | None = None) -> None:
+    """Execute each source notebook (those of ``only``, if given) top to bottom and save it, outputs included,
+    in ``solutions/``. The hidden-test cells import this kit's grader: ``tool_env`` puts it on the path."""
+    import nbformat
 
     source = root / "source" / ASSIGNMENT
     target = root / "solutions" / ASSIGNMENT
@@ -126,16 +142,9 @@ def execute_solutions(root: Path = ROOT, timeout: int = 600, only: list[str] | N
     if unknown:
         raise SystemExit(f"error: {', '.join(unknown)} is not a notebook of {ASSIGNMENT}: use one of {', '.join(NOTEBOOKS)}")
     for name in [n for n in NOTEBOOKS if not only or n in only]:
-        notebook = nbformat.read(source / name, as_version=4)
-        client = NotebookClient(notebook, timeout=timeout, kernel_name="python3",
-                                resources={"metadata": {"path": str(source)}})
-        start = time.perf_counter()
-        client.execute(env=tool_env())  # the hidden-test cells import this kit's grader
-        seconds = time.perf_counter() - start
+        notebook, seconds, failed = run_top_to_bottom(source / name, timeout, tool_env())
         # The cells tagged raises-exception let nbclient go on past an error, as Run All does for a student;
         # an answer key has none to show, so one here is a broken reference answer, not an output to keep.
-        failed = [f"{cell.get('id')}: {output.ename}: {output.evalue}" for cell in notebook.cells
-                  for output in cell.get("outputs", []) if output.get("output_type") == "error"]
         if failed:
             raise SystemExit(f"error: {name} raised in {len(failed)} cell(s), so solutions/ keeps its old copy:\n"
                              + "\n".join(failed))
