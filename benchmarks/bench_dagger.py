@@ -1,6 +1,6 @@
 """Where covariate shift shows in this environment, and what DAgger does about it (Problem 3's setting).
 
-    python -m benchmarks.bench_dagger [--seeds 0 1]
+    python -m benchmarks.bench_dagger [--seeds 0 1] [--setting hard|tilt|both] [--json]
 
 With the reference blanks (Problem 1's BCPolicy and bc_loss, Problem 3's iteration) and
 the course's settings (``flappy.recipes.DAGGER``), on the notebook's evaluation courses
@@ -9,11 +9,17 @@ the course's settings (``flappy.recipes.DAGGER``), on the notebook's evaluation 
 fly; DAgger from ``DAGGER_START_PAIRS`` pairs, each iteration's learner; and BC on as many
 of the expert's own pairs as each DAgger learner had labels. Writes the "Problem 3"
 section of benchmarks/RESULTS.md.
+
+In the tilt setting (``--setting tilt``; ``flappy.env_tilt``), where errors compound: the
+balancing expert; DAgger from as many of its pairs, each learner; BC on as many of the
+expert's own pairs at each; BC on ``BC_MANY`` of them. Writes "Problem 3: the tilt setting";
+``--json`` ends the output with one line of those figures (medians over the seeds).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import time
 from dataclasses import replace
@@ -21,29 +27,42 @@ from dataclasses import replace
 import torch
 
 from benchmarks.results import machine_line, reference_blanks, write_section
-from flappy import Expert, evaluate, recipes
+from flappy import BalancingExpert, Expert, evaluate, recipes
 from flappy.dagger import first_steps, run_dagger
 from flappy.demos import collect_demos
 from flappy.progress import silenced
 from flappy.training import train
 
 SMALL_DATA = (150, 250, 350, 500, 1000)
+BC_MANY = 10_000  # the tilt setting's "plenty of demonstrations": ten of the expert's episodes
 
 
-def bc_on(p1, states, actions, config, seed: int) -> float:
+def bc_on(p1, states, actions, config, seed: int, setting: str = "hard") -> float:
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
-        learner = p1.BCPolicy()
+        learner = recipes.dagger_learner(p1.BCPolicy, setting)()
     train(learner, p1.bc_loss, states, actions, replace(config, seed=seed), progress=False)
-    return evaluate(learner, "hard", n_episodes=50, seed=0, progress=False).mean
+    return evaluate(learner, setting, n_episodes=50, seed=0, progress=False).mean
 
 
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    parser.add_argument("--setting", choices=("hard", "tilt", "both"), default="both")
+    parser.add_argument("--json", action="store_true", help="end with one JSON line of the tilt setting's figures")
     args = parser.parse_args()
     torch.set_num_threads(1)
     p1, _, p3 = reference_blanks()
+    if args.setting in ("hard", "both"):
+        hard_setting(p1, p3, args.seeds)
+    if args.setting in ("tilt", "both"):
+        figures = tilt_setting(p1, p3, args.seeds)
+        if args.json:
+            print(json.dumps(figures), flush=True)
+
+
+def hard_setting(p1, p3, seeds) -> None:
+    args = argparse.Namespace(seeds=seeds)
     upper = collect_demos("hard", recipes.DEMO_EPISODES, recipes.DEMO_SEED, rule=recipes.DAGGER_RULE, progress=False)
     full, small, dagger, as_many, seconds = [], {n: [] for n in SMALL_DATA}, [], [], []
     with silenced():
@@ -84,6 +103,56 @@ def main() -> None:
     body = "\n".join(lines)
     write_section("Problem 3", body)
     print(body)
+
+
+def tilt_setting(p1, p3, seeds) -> dict:
+    """DAgger and BC in the tilt setting over ``seeds``; writes its section and returns the JSON line's figures."""
+    config0 = recipes.TILT_DAGGER
+    demos = recipes.dagger_demos("tilt", progress=False)
+    expert = BalancingExpert(0)
+    expert_mean = evaluate(expert, "tilt", n_episodes=50, seed=0, progress=False).mean
+    runs, as_many, many, seconds = [], [], [], []
+    with silenced():
+        for seed in seeds:
+            config = replace(config0, seed=seed, train=replace(config0.train, seed=seed))
+            start = time.perf_counter()
+            _, history = run_dagger(p3.dagger_iteration, recipes.dagger_learner(p1.BCPolicy, "tilt"), p1.bc_loss,
+                                    *recipes.start_of_dagger(False, "tilt"), expert, config, progress=False)
+            seconds.append(time.perf_counter() - start)
+            runs.append([(h.labels, h.result.mean) for h in history])
+            as_many.append([runs[-1][0][1]] + [bc_on(p1, *first_steps(demos, h.labels), config.train, seed, "tilt")
+                                                for h in history[1:]])
+            many.append(bc_on(p1, *first_steps(demos, BC_MANY), config.train, seed, "tilt"))
+            print(seed, runs[-1], as_many[-1], many[-1], flush=True)
+    labels = [statistics.median(r[i][0] for r in runs) for i in range(len(runs[0]))]
+    figures = {
+        "setting": "tilt",
+        "expert": expert_mean,
+        "labels": [int(v) for v in labels],
+        "dagger": [statistics.median(r[i][1] for r in runs) for i in range(len(labels))],
+        "bc_as_many": [statistics.median(b[i] for b in as_many) for i in range(len(labels))],
+        "bc_10000": statistics.median(many),
+    }
+    seed_cells = " | ".join(f"seed {s}: labels, DAgger, BC on as many" for s in seeds)
+    lines = [machine_line(), "",
+             f"Command: `python -m benchmarks.bench_dagger --setting tilt --seeds {' '.join(map(str, seeds))} --json`. "
+             f"Mean episode length on the tilt setting's 50 evaluation courses (seed 0), per training seed; every "
+             f"learner trains for {config0.train.steps} steps. The balancing expert flies {expert_mean:.0f}.", "",
+             f"| DAgger from {recipes.DAGGER_START_PAIRS} pairs ({config0.iterations} iterations of "
+             f"{config0.episodes_per_iteration} episodes) | {seed_cells} | median: labels, DAgger, BC on as many |",
+             "|---|" + "---|" * (len(seeds) + 1)]
+    for i in range(len(labels)):
+        row = " | ".join(f"{r[i][0]:,}, {r[i][1]:.0f}, {b[i]:.0f}" for r, b in zip(runs, as_many))
+        median = f"{figures['labels'][i]:,}, {figures['dagger'][i]:.0f}, {figures['bc_as_many'][i]:.0f}"
+        lines.append(f"| {'the start' if i == 0 else f'iteration {i}'} | {row} | {median} |")
+    lines += ["", f"- BC on {BC_MANY:,} of the balancing expert's pairs: median {figures['bc_10000']:.0f} "
+              f"({', '.join(f'{v:.0f}' for v in many)}).",
+              f"- One DAgger run: median {statistics.median(seconds):.0f} s ({', '.join(f'{s:.0f}' for s in seconds)}).",
+              "", "```json", json.dumps(figures), "```"]
+    body = "\n".join(lines)
+    write_section("Problem 3: the tilt setting", body)
+    print(body)
+    return figures
 
 
 if __name__ == "__main__":

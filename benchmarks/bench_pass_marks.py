@@ -8,7 +8,8 @@ courses (``EVAL_SEED``), and writes the "Pass marks" section of benchmarks/RESUL
 the reference, and the failing alternatives a pass mark has to stay above (one Euler
 step, which collapses to the mean, and BC on the hard course). For Problem 3 it runs the
 grader's own DAgger loop (``autograder/grading/checks/dagger_hard.py``) with the reference and with
-catalogue entries that must fail, into the section "Pass marks, Problem 3".
+catalogue entries that must fail, into the section "Pass marks, Problem 3", and the same
+in the tilt setting (``autograder/grading/checks/dagger_tilt.py``) into "Pass marks, Problem 3 (tilt)".
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ def main() -> None:
 
         with silenced():  # the notebooks' own rollouts ask for bars
             dagger_marks(args.seeds)
+            tilt_marks(args.seeds)
     if not {1, 2} & set(args.problems):
         return
     p1, p2, _ = reference_blanks()
@@ -77,20 +79,22 @@ def mark_row(label: str, means, mark: str) -> str:
     return f"| {label} | {values} | {statistics.median(means):.0f} | {mark} |"
 
 
-def start_alone(config, seed: int) -> float:
+def start_alone(config, seed: int, setting: str = "hard") -> float:
     """Mean length on the grading courses of the grader's learner trained on DAgger's start alone (``config``)."""
     from autograder.grading.checks.dagger_reference import GradersLearner, squared_error
+    from flappy.settings import STATE_DIMS
     from flappy.training import train
 
-    states, actions = recipes.start_of_dagger(progress=False)
+    states, actions = recipes.start_of_dagger(progress=False, setting=setting)
     torch.manual_seed(seed)
-    learner = GradersLearner()
+    learner = GradersLearner(state_dim=STATE_DIMS[setting])
     train(learner, squared_error, states, actions, config, progress=False)
-    return evaluate(learner, "hard", 50, seed=thresholds.EVAL_SEED, progress=False).mean
+    return evaluate(learner, setting, 50, seed=thresholds.EVAL_SEED, progress=False).mean
 
 
-def dagger_marks(seeds) -> None:
-    """The grader's DAgger with the reference and with the labelling bugs, per training seed."""
+def variant_means(names, config, seeds, setting: str = "hard") -> dict:
+    """``{name: [mean per seed]}`` of the grader's DAgger loop with each catalogue entry's (or the reference's)
+    dagger_iteration, and ``"start"``: the start alone; 0 where the check refused the data or the code raised."""
     import tempfile
     from pathlib import Path
 
@@ -99,20 +103,61 @@ def dagger_marks(seeds) -> None:
     from flappy.notebook_loader import load_notebook
 
     *_, p3 = reference_blanks()
-    rows = {"reference": [], "labels_from_the_learner": [], "random_expert_labels": [], "only_the_last_iteration": [],
-            "start": []}
+    rows = {name: [] for name in (*names, "start")}
     with tempfile.TemporaryDirectory() as tmp:
         variants = {name: p3 if name == "reference" else load_notebook(ALL[name].write(Path(tmp) / name))
-                    for name in rows if name != "start"}
+                    for name in names}
         for train_seed in seeds:
             for name, defs in variants.items():
                 try:
-                    rows[name].append(dagger_with(defs, recipes.DAGGER, train_seed)[0].mean)
-                except AssertionError as refused:  # the check's own refusal, e.g. fewer pairs than it was given
+                    rows[name].append(dagger_with(defs, config, train_seed)[0].mean)
+                except (AssertionError, TypeError, ValueError) as refused:  # the check's refusal, or the code's error
                     print(f"{name}, seed {train_seed}: {refused}", flush=True)
                     rows[name].append(0.0)
-            rows["start"].append(start_alone(recipes.DAGGER.train, train_seed))
+            rows["start"].append(start_alone(config.train, train_seed, setting))
             print({k: v[-1] for k, v in rows.items()}, flush=True)
+    return rows
+
+
+def tilt_marks(seeds) -> None:
+    """The grader's DAgger in the tilt setting with the reference and the entries that must fail, per seed."""
+    config = recipes.TILT_DAGGER
+    rows = variant_means(("reference", "labels_from_the_expert_path", "plain_bc", "labels_without_the_states",
+                          "labels_from_the_learner", "beta_never_decays"), config, seeds, "tilt")
+
+    def line(label, key, mark):
+        return mark_row(label, rows[key], mark)
+
+    body = "\n".join([
+        machine_line(),
+        "",
+        f"Command: `make bench-marks` (`python -m benchmarks.bench_pass_marks --seeds {' '.join(map(str, seeds))}`). "
+        f"The grader's DAgger in the tilt setting (its own learner reading 6 numbers, {config.iterations} iterations of "
+        f"{config.episodes_per_iteration} episodes, beta {config.beta0} decaying by {config.beta_decay}, "
+        f"{config.train.steps} training steps, from the balancing expert's first {recipes.DAGGER_START_PAIRS} pairs) "
+        f"with each notebook's dagger_iteration; the last learner's mean episode length over the 50 grading courses "
+        f"(evaluation seed {thresholds.EVAL_SEED}); 0 where the student's code raised.",
+        "",
+        "| dagger_iteration of | " + " | ".join(f"training seed {s}" for s in seeds) + " | median | pass mark |",
+        "|---|" + "---|" * (len(seeds) + 2),
+        line("the reference", "reference", f"test_dagger_tilt: ≥ {thresholds.DAGGER_TILT_MIN_MEAN:g}"),
+        line("labels_from_the_expert_path (flies the expert, not the learner)", "labels_from_the_expert_path",
+             "must fail"),
+        line("plain_bc (never asks the expert)", "plain_bc", "must fail"),
+        line("labels_without_the_states (the hard course's call alone)", "labels_without_the_states", "must fail"),
+        line("labels_from_the_learner (the learner's own chunks)", "labels_from_the_learner", "must fail"),
+        line("beta_never_decays (the expert keeps half of the queries)", "beta_never_decays",
+             "either: Task 3 grades it"),
+        line(f"none: the start, {recipes.DAGGER_START_PAIRS} pairs, no iteration", "start", "must fail"),
+    ])
+    write_section("Pass marks, Problem 3 (tilt)", body)
+    print(body)
+
+
+def dagger_marks(seeds) -> None:
+    """The grader's DAgger with the reference and with the labelling bugs, per training seed."""
+    rows = variant_means(("reference", "labels_from_the_learner", "random_expert_labels", "only_the_last_iteration"),
+                         recipes.DAGGER, seeds)
 
     def line(label, key, mark):
         return mark_row(label, rows[key], mark)

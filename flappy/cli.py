@@ -4,13 +4,15 @@
     python -m flappy --method bc --env easy
     python -m flappy --method bc_flow --env hard --notebook hw1/p2_flow_matching.ipynb --json
     python -m flappy --method dagger --env hard --notebook hw1/p3_dagger.ipynb
+    python -m flappy --method dagger --env tilt --notebook hw1/p3_dagger.ipynb
 
 ``bc``, ``bc_flow`` and ``dagger`` collect demonstrations, train and evaluate with the
 blanks of *your* notebook: Problem 1's for ``bc``, Problem 2's for ``bc_flow``, Problem
 3's for ``dagger`` (whose learner is Problem 1's ``BCPolicy`` and ``bc_loss``, from the
 P1 notebook beside it). ``--notebook``
 names it; without it the notebook is looked for by its name in the working folder and
-the folders just below it.
+the folders just below it. ``--env tilt`` is Problem 3's tilting bird (its expert is the
+balancing one; ``bc`` and ``dagger`` fly it with a ``BCPolicy`` of six inputs; ``bc_flow`` does not).
 
 With ``--json`` the last line printed is one JSON object with the keys
 ``method, env, episodes, seed, mean, std, lengths``. torch computes with the notebooks'
@@ -25,7 +27,7 @@ import sys
 from pathlib import Path
 
 from flappy.files import atomic_open
-from flappy.layout import MODES
+from flappy.settings import SETTINGS
 
 METHODS = ("expert", "bc", "bc_flow", "dagger")
 
@@ -33,7 +35,7 @@ METHODS = ("expert", "bc", "bc_flow", "dagger")
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m flappy", description=__doc__.splitlines()[0])
     parser.add_argument("--method", choices=METHODS, default="expert", help="which policy to run")
-    parser.add_argument("--env", choices=MODES, default="hard", help="course mode")
+    parser.add_argument("--env", choices=SETTINGS, default="hard", help="course mode, or Problem 3's tilt setting")
     parser.add_argument("--episodes", type=_positive, default=50, help="evaluation episodes (default 50)")
     parser.add_argument("--seed", type=int, default=0, help="seed of training (and of the expert's choices)")
     parser.add_argument("--eval-seed", type=int, default=0, help="seed of the evaluation courses")
@@ -57,12 +59,14 @@ def _positive(text: str) -> int:
 def make_policy(args):
     """The policy the method names, trained where it needs training."""
     from flappy import recipes
-    from flappy.expert import Expert
     from flappy.homework import P1_NOTEBOOK, P2_NOTEBOOK, P3_NOTEBOOK, find_notebook
-    from flappy.notebook_loader import load_notebook
+    from flappy.notebook_loader import NotebookError, load_notebook
+    from flappy.settings import make_expert
 
     if args.method == "expert":
-        return Expert(seed=args.seed)
+        return make_expert(args.env, seed=args.seed)
+    if args.method == "bc_flow" and args.env == "tilt":
+        raise NotebookError("bc_flow flies the easy and hard courses; the tilt setting is Problem 3's: use bc or dagger")
     if args.notebook is None:
         args.notebook = find_notebook({"bc": P1_NOTEBOOK, "bc_flow": P2_NOTEBOOK, "dagger": P3_NOTEBOOK}[args.method])
         print(f"using the blanks of {args.notebook}")
@@ -81,19 +85,22 @@ def make_policy(args):
 
 
 def _dagger(defs, args, progress: bool):
-    """DAgger with the notebook's blanks, from the course's start (flappy.recipes.DAGGER); the last learner."""
+    """DAgger with the notebook's blanks, from the course's start (flappy.recipes.DAGGER, or TILT_DAGGER in the
+    tilt setting); the last learner."""
     from dataclasses import replace
 
     from flappy import recipes
     from flappy.dagger import run_dagger
-    from flappy.expert import Expert
+    from flappy.settings import make_expert
 
     learner, loss = recipes.problem1_learner(Path(args.notebook).parent, missing_ok=False)
-    config = replace(recipes.DAGGER, mode=args.env, seed=args.seed, train=replace(recipes.DAGGER.train, seed=args.seed))
-    states, actions = recipes.start_of_dagger(progress=progress)
-    policy, history = run_dagger(defs.dagger_iteration, learner, loss, states, actions,
-                                 Expert(seed=0, rule=recipes.DAGGER_RULE), config, evaluate_episodes=10,
-                                 eval_seed=args.eval_seed + 1000, progress=progress)
+    base = recipes.TILT_DAGGER if args.env == "tilt" else recipes.DAGGER
+    config = replace(base, mode=args.env, seed=args.seed, train=replace(base.train, seed=args.seed))
+    setting = "tilt" if args.env == "tilt" else "hard"  # the easy course starts from the hard course's data
+    states, actions = recipes.start_of_dagger(progress=progress, setting=setting)
+    policy, history = run_dagger(defs.dagger_iteration, recipes.dagger_learner(learner, args.env), loss, states,
+                                 actions, make_expert(args.env, seed=0, rule=recipes.DAGGER_RULE), config,
+                                 evaluate_episodes=10, eval_seed=args.eval_seed + 1000, progress=progress)
     for step in history:
         print(f"DAgger iteration {step.iteration}: {step.labels} labels, {step.result.summary()}")
     return policy

@@ -8,8 +8,10 @@ labels to all the data so far, train again.
 The expert here is privileged: it plans from the course's layout and the bird's
 position along it, which the four-number state does not hold. So a rollout records,
 beside each state, what the expert needs to label it: the episode's layout key and the
-bird's horizontal position (:class:`Visited`). ``Expert.plan_at(layout, bird_x)``
-then gives the expert's chunks there.
+bird's horizontal position (:class:`Visited`). ``expert.plan_at(layout, bird_x, states)``
+then gives the expert's chunks there: the hard course's ``Expert`` needs only where the
+bird is along the course, the tilt setting's ``BalancingExpert`` only the states (its
+tilt and tilt rate), and the one call serves both.
 
 ``DaggerConfig`` holds a run's settings; :func:`collect_visited` is the rollout;
 :func:`run_dagger` is the loop of the notebook and the command line, with the
@@ -23,10 +25,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from flappy.env import FlappyEnv
 from flappy.expert import Expert
-from flappy.layout import Layout, check_mode, episode_seeds, generate_layout
+from flappy.expert_tilt import BalancingExpert
+from flappy.layout import Layout, episode_seeds, generate_layout
 from flappy.physics import ACTION_CHUNK, EXECUTE_STEPS, MAX_STEPS
+from flappy.settings import STATE_DIMS, check_expert, check_setting, layout_mode, make_env
 from flappy.training import TrainConfig
 
 DAGGER_SALT = 3  # the learner's DAgger courses are neither demonstration nor evaluation courses
@@ -37,7 +40,7 @@ FLIES_THE_COURSE = 950.0  # what P3's own check asks of DAgger's last learner on
 class Visited:
     """States a rollout reached, and what the expert needs to label them; N rows, one per step.
 
-    ``states (N, 4)`` float32: the observations; ``chunks (N, 20)`` float32: the chunk being
+    ``states (N, 4)`` float32 (``(N, 6)`` in the tilt setting): the observations; ``chunks (N, 20)`` float32: the chunk being
     flown at that step (the learner's, or the expert's where it had taken over);
     ``layout_keys (N,)`` int64 and ``bird_x (N,)`` float64: the course and the bird's
     position along it; ``episode (N,)`` int64; ``expert_in_control (N,)`` bool.
@@ -52,9 +55,9 @@ class Visited:
     expert_in_control: np.ndarray
 
     def __post_init__(self):
-        check_mode(self.mode)
+        check_setting(self.mode)
         n = len(self.states)
-        shapes = {"states": (n, 4), "chunks": (n, ACTION_CHUNK), "layout_keys": (n,), "bird_x": (n,),
+        shapes = {"states": (n, STATE_DIMS[self.mode]), "chunks": (n, ACTION_CHUNK), "layout_keys": (n,), "bird_x": (n,),
                   "episode": (n,), "expert_in_control": (n,)}
         for name, shape in shapes.items():
             if np.shape(getattr(self, name)) != shape:
@@ -66,7 +69,7 @@ class Visited:
 
     def layout(self, key) -> Layout:
         """The course of layout key ``key`` (one of ``layout_keys``)."""
-        return _layout(self.mode, int(key))
+        return _layout(layout_mode(self.mode), int(key))
 
 
 @functools.lru_cache(maxsize=256)
@@ -85,13 +88,13 @@ class DaggerConfig:
     episodes_per_iteration: int = 2
     beta0: float = 0.5
     beta_decay: float = 0.5
-    mode: str = "hard"
+    mode: str = "hard"  # or "tilt", Problem 3's setting where errors compound
     seed: int = 0
     train: TrainConfig = field(default_factory=lambda: TrainConfig(steps=1500, batch_size=256, lr=1e-3,
                                                                     warmup_steps=0, final_lr_fraction=1.0))
 
     def __post_init__(self):
-        check_mode(self.mode)
+        check_setting(self.mode)
         for name in ("iterations", "episodes_per_iteration"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -106,7 +109,7 @@ class DaggerConfig:
         return int(self.seed) * 1000 + int(iteration)
 
 
-def collect_visited(policy, expert: Expert, mode: str = "hard", n_episodes: int = 2, beta: float = 0.0,
+def collect_visited(policy, expert, mode: str = "hard", n_episodes: int = 2, beta: float = 0.0,
                     seed: int = 0, progress: bool = True) -> Visited:
     """Fly ``n_episodes`` episodes of ``policy`` (the expert takes a query with probability ``beta``).
 
@@ -119,7 +122,7 @@ def collect_visited(policy, expert: Expert, mode: str = "hard", n_episodes: int 
     _check_flight(mode, expert, beta, n_episodes)
     act = chunk_function(policy)
     coins = np.random.default_rng([DAGGER_SALT, int(seed)])
-    envs = [FlappyEnv(mode) for _ in range(n_episodes)]
+    envs = [make_env(mode) for _ in range(n_episodes)]
     obs = np.stack([env.reset(seed=s)[0] for env, s in zip(envs, episode_seeds(seed, n_episodes, salt=DAGGER_SALT))])
     rows = {name: [] for name in ("states", "chunks", "layout_keys", "bird_x", "episode", "expert_in_control")}
     live = list(range(n_episodes))
@@ -156,9 +159,7 @@ def collect_visited(policy, expert: Expert, mode: str = "hard", n_episodes: int 
 
 
 def _check_flight(mode: str, expert, beta: float, n_episodes: int) -> None:
-    check_mode(mode)
-    if not isinstance(expert, Expert):
-        raise TypeError(f"expert must be a flappy Expert, got {type(expert).__name__}")
+    check_expert(expert, mode)
     if not 0.0 <= beta <= 1.0:
         raise ValueError(f"beta is the expert's share of the queries and must lie in [0, 1]; got {beta!r}")
     if n_episodes < 1:
@@ -170,7 +171,7 @@ def _visited(mode: str, rows: dict[str, list]) -> Visited:
     order = np.argsort(np.array(rows["episode"]), kind="stable")
     return Visited(
         mode=mode,
-        states=np.array(rows["states"], dtype=np.float32).reshape(-1, 4)[order],
+        states=np.array(rows["states"], dtype=np.float32).reshape(-1, STATE_DIMS[mode])[order],
         chunks=np.array(rows["chunks"], dtype=np.float32).reshape(-1, ACTION_CHUNK)[order],
         layout_keys=np.array(rows["layout_keys"], dtype=np.int64)[order],
         bird_x=np.array(rows["bird_x"], dtype=np.float64)[order],
@@ -189,7 +190,7 @@ class DaggerIteration:
     seconds: float
 
 
-def run_dagger(iteration_fn, make_policy, loss_fn, states, actions, expert: Expert, config: DaggerConfig,
+def run_dagger(iteration_fn, make_policy, loss_fn, states, actions, expert, config: DaggerConfig,
                evaluate_episodes: int = 50, eval_seed: int = 0, progress: bool = True):
     """DAgger from the data ``states (N, 4)``, ``actions (N, 20)``: train, evaluate, iterate; returns
     ``(policy, [DaggerIteration, ...])`` with one entry per trained learner (``config.iterations + 1``).
@@ -230,16 +231,19 @@ def first_steps(demos, n_steps: int):
 
 
 def library_object(name: str, **fields):
-    """Build the library's ``Expert``, ``Visited`` or ``DaggerConfig`` from plain data (``train`` as a dict).
+    """Build the library's ``Expert``, ``BalancingExpert``, ``Visited`` or ``DaggerConfig`` from plain data
+    (``train`` as a dict).
 
     Checks build the objects they give a student's functions this way, on the side where
     those functions run (:mod:`flappy.public_checks.dagger_label`).
     """
     if name == "Expert":
         return Expert(**fields)
+    if name == "BalancingExpert":
+        return BalancingExpert(**fields)
     if name == "Visited":
         return Visited(**fields)
     if name == "DaggerConfig":
         train = fields.pop("train", None)
         return DaggerConfig(**fields, **({"train": TrainConfig(**train)} if train is not None else {}))
-    raise ValueError(f"no library object {name!r}: use Expert, Visited or DaggerConfig")
+    raise ValueError(f"no library object {name!r}: use Expert, BalancingExpert, Visited or DaggerConfig")

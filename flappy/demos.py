@@ -21,11 +21,10 @@ from pathlib import Path
 
 import numpy as np
 
-from flappy.env import FlappyEnv
-from flappy.expert import Expert
 from flappy.files import atomic_open, source_digest
-from flappy.layout import check_mode, episode_seeds
-from flappy.physics import ACTION_CHUNK, ENV_VERSION, MAX_STEPS
+from flappy.layout import episode_seeds
+from flappy.physics import ACTION_CHUNK, ENV_VERSION, MAX_STEPS, TILT_ENV_VERSION
+from flappy.settings import STATE_DIMS, check_setting, default_rule, make_env, make_expert
 
 DEMO_SALT = 1  # demonstration courses never coincide with evaluation courses
 # A bird this close to a double pipe (in pipe spacings, the state's first number) is where the expert's
@@ -41,7 +40,8 @@ def choice_pairs(states) -> np.ndarray:
 
 @dataclass
 class Demos:
-    """Demonstrations: ``states (N, 4)``, ``actions (N, 20)`` float32, ``episode (N,)`` index."""
+    """Demonstrations: ``states (N, 4)`` (``(N, 6)`` in the tilt setting), ``actions (N, 20)`` float32,
+    ``episode (N,)`` index."""
 
     states: np.ndarray
     actions: np.ndarray
@@ -51,7 +51,7 @@ class Demos:
 
     def __post_init__(self):
         n = len(self.states)
-        if self.states.shape != (n, 4) or self.actions.shape != (n, ACTION_CHUNK) or self.episode.shape != (n,):
+        if self.states.shape != (n, STATE_DIMS[check_setting(self.mode)]) or self.actions.shape != (n, ACTION_CHUNK) or self.episode.shape != (n,):
             raise ValueError(
                 f"inconsistent demonstrations: states {self.states.shape}, actions {self.actions.shape}, "
                 f"episode {self.episode.shape}"
@@ -72,8 +72,9 @@ class Demos:
 
 def code_fingerprint() -> str:
     """Short hash of the code that decides what a demonstration contains."""
-    names = ("physics.py", "env.py", "layout.py", "expert.py", "demos.py")
-    return source_digest(*names, salt=str(ENV_VERSION)).hexdigest()[:12]
+    names = ("physics.py", "env.py", "env_tilt.py", "layout.py", "expert.py", "expert_tilt.py", "settings.py",
+             "demos.py")
+    return source_digest(*names, salt=f"{ENV_VERSION}.{TILT_ENV_VERSION}").hexdigest()[:12]
 
 
 def cache_dir() -> Path:
@@ -85,8 +86,9 @@ def cache_dir() -> Path:
     return (Path(xdg) if xdg else Path.home() / ".cache") / "flappy"
 
 
-def cache_path(mode: str, n_episodes: int, seed: int = 0, rule: str = "random") -> Path:
+def cache_path(mode: str, n_episodes: int, seed: int = 0, rule: str | None = None) -> Path:
     """Where ``collect_demos(mode, n_episodes, seed, rule)`` keeps its demonstrations."""
+    rule = rule or default_rule(mode)
     return cache_dir() / f"demos-{mode}-{rule}-n{n_episodes}-seed{seed}-{code_fingerprint()}.npz"
 
 
@@ -118,12 +120,17 @@ def collect_demos(
     mode: str = "hard",
     n_episodes: int = 100,
     seed: int = 0,
-    rule: str = "random",
+    rule: str | None = None,
     cache: bool = True,
     progress: bool = True,
 ) -> Demos:
-    """Demonstrations of ``n_episodes`` expert episodes; see the module docstring."""
-    check_mode(mode)
+    """Demonstrations of ``n_episodes`` expert episodes; see the module docstring.
+
+    ``rule`` is the expert's ('random', 'upper' or 'lower'; left out, the setting's own:
+    'random' on the courses, 'upper' in the tilt setting, whose only one it is).
+    """
+    rule = rule or default_rule(mode)
+    make_expert(mode, seed, rule)  # a rule the setting has no expert for fails here, before any collecting
     if n_episodes < 1:
         raise ValueError(f"n_episodes must be at least 1, got {n_episodes}")
     path = cache_path(mode, n_episodes, seed, rule)
@@ -142,13 +149,13 @@ def collect_demos(
 def _collect(mode: str, n_episodes: int, seed: int, rule: str, progress: bool) -> Demos:
     from flappy.progress import progress_bar
 
-    expert = Expert(seed=seed, rule=rule)
+    expert = make_expert(mode, seed, rule)
     states, actions, episode = [], [], []
-    envs = [FlappyEnv(mode) for _ in range(n_episodes)]
+    envs = [make_env(mode) for _ in range(n_episodes)]
     obs = [env.reset(seed=s)[0] for env, s in zip(envs, episode_seeds(seed, n_episodes, salt=DEMO_SALT))]
     live = list(range(n_episodes))
     # The episodes run side by side, so the bar counts the step they have all reached.
-    expert_kind = "" if rule == "random" else f" of the {rule}-gap expert"
+    expert_kind = "" if rule == default_rule(mode) else f" of the {rule}-gap expert"
     what = f"{n_episodes} {mode} demonstration{'' if n_episodes == 1 else 's'}{expert_kind}"
     with progress_bar(MAX_STEPS, f"collecting {what}", enabled=progress, finished=_episodes(n_episodes)) as bar:
         while live:

@@ -227,20 +227,23 @@ def _box(body: pymunk.Body, x0: float, x1: float, y0: float, y1: float, kind: in
     return shape
 
 
-def validate_target(action) -> float:
-    """One target height from a number or a size-1 array; ValueError when NaN or outside [0, 1]."""
+def validate_target(action, what: str = "target height") -> float:
+    """One action from a number or a size-1 array; ValueError when NaN or outside [0, 1].
+
+    ``what`` names the action in the error ("target height", or the tilt setting's "torque command").
+    """
     value = np.asarray(action, dtype=np.float64)
     if value.size != 1:
         raise ValueError(
-            f"the action is one target height, got an array of shape {value.shape}: "
+            f"the action is one {what}, got an array of shape {value.shape}: "
             "pass a number or an array of shape (1,)"
         )
     target = float(value.reshape(()))
     if not math.isfinite(target):
-        raise ValueError(f"the target height is {target}: the policy produced a NaN or infinity")
+        raise ValueError(f"the {what} is {target}: the policy produced a NaN or infinity")
     if target < -ACTION_TOLERANCE or target > 1.0 + ACTION_TOLERANCE:
         raise ValueError(
-            f"the target height {target:.4g} is outside [0, 1]: clamp the action, e.g. x.clamp(0, 1)"
+            f"the {what} {target:.4g} is outside [0, 1]: clamp the action, e.g. x.clamp(0, 1)"
         )
     return min(max(target, 0.0), 1.0)
 

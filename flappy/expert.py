@@ -115,12 +115,16 @@ class Expert:
         x, _ = env.bird_position
         return self.reference(env.layout, x + self._offsets).astype(np.float32)
 
-    def plan_at(self, layout: Layout, bird_x) -> np.ndarray:
+    def plan_at(self, layout: Layout, bird_x, states=None) -> np.ndarray:
         """Chunks for a bird at horizontal positions ``bird_x (k,)`` of ``layout``, shape (k, 20) float32.
 
         The same chunks ``plan`` gives there: the expert's plan depends on where along the
         course the bird is, not on its height, so it can label any state a learner reaches.
+        ``states (k, 4)``, the visited states, are taken and not needed (the tilt setting's
+        expert needs them), so one call serves both experts.
         """
+        if states is not None and len(states) != len(np.atleast_1d(bird_x)):
+            raise ValueError(f"{len(states)} states for {len(np.atleast_1d(bird_x))} positions bird_x")
         xs = np.asarray(bird_x, dtype=np.float64).reshape(-1, 1) + self._offsets
         return self.reference(layout, xs.ravel()).reshape(xs.shape).astype(np.float32)
 

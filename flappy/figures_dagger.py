@@ -1,4 +1,5 @@
-"""Problem 3's figures: how far a learner drifts from the expert's states, and DAgger's iterations."""
+"""Problem 3's figures: how far a learner drifts from the expert's states, and DAgger's iterations; in the
+tilt setting, how its tilt grows and where its states go."""
 
 from __future__ import annotations
 
@@ -111,3 +112,63 @@ def _thousands():
     from matplotlib.ticker import FuncFormatter
 
     return FuncFormatter(lambda value, _: f"{value:,.0f}")
+
+
+def plot_tilt_drift(runs: dict, episodes: int = 5, steps: int = 300):
+    """Errors that compound: the tilt, step by step, of a few episodes of each learner (their first ``steps``).
+
+    ``runs``: ``{label: Visited}`` of the tilt setting (e.g. BC's learner and DAgger's last, on
+    the same courses). The tilt axis is logarithmic, so a tilt that grows by a constant factor
+    per step is a straight line; the dashed line is the limit past which the bird tips over.
+    """
+    from flappy.env_tilt import tilt_from_states
+    from flappy.physics import TILT_LIMIT
+
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(8, 3.6))
+    colours = [BC_COLOUR, "tab:blue", "tab:green", "tab:purple"]
+    for (label, visited), colour in zip(runs.items(), colours):
+        tilt, _ = tilt_from_states(visited.states)
+        ends = []
+        for n, episode in enumerate(np.unique(visited.episode)[:episodes]):
+            rows = visited.episode == episode
+            ax.plot(np.maximum(np.abs(tilt[rows]), 1e-4), color=colour, linewidth=1, alpha=0.8,
+                    label=label if n == 0 else None)
+            ends.append(int(rows.sum()))
+        if ends and max(ends) < MAX_STEPS:
+            ax.plot(np.array(ends) - 1, [TILT_LIMIT] * len(ends), "x", color="tab:red", markersize=8)
+    ax.axhline(TILT_LIMIT, color="tab:red", linestyle="--", linewidth=1, label="tipped over")
+    ax.set_yscale("log")
+    ax.set_xlim(0, steps)
+    ax.set_xlabel(f"step of the episode (the first {steps})")
+    ax.set_ylabel("|tilt| (radians)")
+    ax.legend(fontsize=8, loc="lower right")
+    ax.set_title("off level: the learner's own errors, left to grow", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def plot_tilt_states(demo_states, visited, labels, label: str = "BC's learner"):
+    """Where BC's learner goes: its states in the tilt's phase plane over the demonstrations' states.
+
+    ``demo_states (M, 6)``: the expert's demonstrations; ``visited``: the learner's Visited of
+    the tilt setting; ``labels (N, 20)``: the expert's chunks at those states (DAgger's
+    labels), drawn as the colour of their first torque command (0.5 is none).
+    """
+    from flappy.env_tilt import tilt_from_states
+
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    demo_tilt, demo_rate = tilt_from_states(demo_states)
+    tilt, rate = tilt_from_states(visited.states)
+    shown = ax.scatter(tilt, rate, c=np.asarray(labels)[:, 0], cmap="coolwarm", vmin=0.0, vmax=1.0, s=6,
+                       label=f"visited by {label}, coloured by the expert's label there")
+    ax.scatter(demo_tilt, demo_rate, s=4, color="black", label="the expert's demonstrations")
+    fig.colorbar(shown, ax=ax, label="the expert's first torque command")
+    ax.set_xlabel("tilt (radians)")
+    ax.set_ylabel("tilt rate (rad/s)")
+    ax.legend(fontsize=8, loc="upper left", markerscale=2)
+    ax.set_title(f"the demonstrations span tilts of ±{np.abs(demo_tilt).max():.2f}; {label} reached "
+                 f"±{np.abs(tilt).max():.2f}", fontsize=10)
+    fig.tight_layout()
+    return fig

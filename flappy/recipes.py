@@ -7,6 +7,7 @@ functions, with the blanks (``BCPolicy``, ``bc_loss``, ``FlowMatchingSchedule``,
 
 from __future__ import annotations
 
+import functools
 from dataclasses import replace
 
 import torch
@@ -40,6 +41,12 @@ DAGGER_TRAIN = TrainConfig(steps=1500, batch_size=256, lr=1e-3, warmup_steps=0, 
 DAGGER = DaggerConfig(iterations=3, episodes_per_iteration=2, beta0=0.5, beta_decay=0.5, mode="hard", seed=0,
                       train=DAGGER_TRAIN)
 
+# Problem 3's tilt setting (flappy.env_tilt), where a learner's errors compound: the same loop and learner, with
+# the balancing expert. BC on its demonstrations tips over at any amount of them; DAgger starts from as many
+# pairs as on the hard course. Measured in benchmarks/RESULTS.md ("Problem 3: the tilt setting").
+TILT_DAGGER = replace(DAGGER, mode="tilt")
+TILT_STATE_DIM = 6
+
 # Every set of demonstrations the notebooks collect, as ``(mode, n_episodes, seed, rule)``
 # (P1: easy and hard, the data study's 300 and 1000 episodes, the upper-gap expert; P2, P3 and the
 # grader: hard and the upper-gap expert's). ``flappy.demos.prepare_demos(LESSON_DEMOS)`` collects them ahead of time.
@@ -68,7 +75,7 @@ def train_bc(defs, mode: str = "hard", seed: int = 0, config: TrainConfig = BC_T
     demos = demos or collect_demos(mode, DEMO_EPISODES, DEMO_SEED, progress=progress)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
-        policy = defs.BCPolicy()
+        policy = dagger_learner(defs.BCPolicy, mode)()
     result = train(policy, defs.bc_loss, demos.states, demos.actions, replace(config, seed=seed), progress=progress)
     return policy, result
 
@@ -131,9 +138,23 @@ def problem1_learner(folder=None, missing_ok: bool = True):
         return unavailable, unavailable
 
 
-def start_of_dagger(progress: bool = True):
-    """DAgger's first data: the first ``DAGGER_START_PAIRS`` pairs of the upper-gap expert, ``(n, 4), (n, 20)``."""
+def start_of_dagger(progress: bool = True, setting: str = "hard"):
+    """DAgger's first data: the first ``DAGGER_START_PAIRS`` pairs of the setting's expert (the upper-gap one on
+    the hard course, the balancing one in the tilt setting), ``(n, 4), (n, 20)`` (``(n, 6)`` states in the tilt)."""
     from flappy.dagger import first_steps
 
-    demos = collect_demos("hard", DEMO_EPISODES, DEMO_SEED, rule=DAGGER_RULE, progress=progress)
-    return first_steps(demos, DAGGER_START_PAIRS)
+    return first_steps(dagger_demos(setting, progress), DAGGER_START_PAIRS)
+
+
+def dagger_demos(setting: str = "hard", progress: bool = True):
+    """The ``DEMO_EPISODES`` demonstrations of Problem 3's expert in ``setting`` ('hard' or 'tilt')."""
+    if setting not in ("hard", "tilt"):
+        raise ValueError(f"Problem 3 runs DAgger on 'hard' or 'tilt', not {setting!r}")
+    return collect_demos(setting, DEMO_EPISODES, DEMO_SEED, rule=DAGGER_RULE, progress=progress)
+
+
+def dagger_learner(BCPolicy, setting: str = "hard"):
+    """``make_policy()`` for DAgger (or BC) in ``setting``: a fresh ``BCPolicy`` that reads the setting's states."""
+    if setting == "tilt":
+        return functools.partial(BCPolicy, state_dim=TILT_STATE_DIM)
+    return BCPolicy

@@ -32,6 +32,7 @@ GROUND = (222, 205, 140)
 BIRD = (250, 200, 40)
 CRASHED = (220, 50, 40)
 PLAN = (200, 30, 120)
+WING = (60, 40, 20)
 
 
 def _row(y: float) -> int:
@@ -43,11 +44,13 @@ def draw_frame(
     bird: tuple[float, float],
     plan: np.ndarray | None = None,
     crashed: bool = False,
+    tilt: float | None = None,
 ) -> np.ndarray:
     """Draw one frame ``(HEIGHT, WIDTH, 3)`` uint8 with the camera following the bird.
 
     ``plan`` is a chunk of target heights ``(k,)``; step ``i`` of it is drawn where the
     bird will be after ``i`` steps, so the picture shows where the policy means to fly.
+    ``tilt`` (radians, the tilt setting's) is drawn as a wing through the bird.
     """
     bx, by = bird
     x0 = bx - VIEW_BEHIND
@@ -72,7 +75,16 @@ def draw_frame(
             if 0 <= col < WIDTH - 1 and 0 <= row < HEIGHT - 1:
                 frame[row : row + 2, col : col + 2] = PLAN
     _disc(frame, VIEW_BEHIND * SCALE, (1.0 - by) * SCALE, BIRD_RADIUS * SCALE, CRASHED if crashed else BIRD)
+    if tilt is not None:
+        _wing(frame, VIEW_BEHIND * SCALE, (1.0 - by) * SCALE, 2.0 * BIRD_RADIUS * SCALE, float(tilt))
     return frame
+
+
+def _wing(frame: np.ndarray, col: float, row: float, half_length: float, tilt: float) -> None:
+    for s in np.linspace(-half_length, half_length, int(4 * half_length) + 1):
+        r, c = int(round(row - s * np.sin(tilt))), int(round(col + s * np.cos(tilt)))
+        if 0 <= r < frame.shape[0] and 0 <= c < frame.shape[1]:
+            frame[r, c] = WING
 
 
 def _disc(frame: np.ndarray, col: float, row: float, radius: float, colour) -> None:

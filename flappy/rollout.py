@@ -1,11 +1,13 @@
 """Running policies: batched evaluation in lock-step, and single recorded rollouts.
 
-A *policy* maps states ``(B, 4)`` to chunks of target heights ``(B, 20)``:
+A *policy* maps states ``(B, 4)`` to chunks of target heights ``(B, 20)`` (in the tilt
+setting, states ``(B, 6)`` to chunks of torque commands, :mod:`flappy.env_tilt`):
 
 * a ``torch.nn.Module`` gets a float32 tensor on its own device (called under
   ``torch.no_grad()``);
 * any other callable gets a float32 numpy array;
-* an :class:`~flappy.expert.Expert` is given the environments themselves.
+* an :class:`~flappy.expert.Expert` (or the tilt's ``BalancingExpert``) is given the
+  environments themselves.
 
 It may return numpy or torch, any float dtype. Each chunk's first ``EXECUTE_STEPS``
 targets are executed before the policy is asked again (receding horizon).
@@ -20,9 +22,9 @@ from typing import Callable
 import numpy as np
 
 from flappy.env import FlappyEnv
-from flappy.expert import Expert
-from flappy.layout import check_mode, episode_seeds
+from flappy.layout import episode_seeds
 from flappy.physics import ACTION_CHUNK, ACTION_TOLERANCE, EXECUTE_STEPS, MAX_STEPS
+from flappy.settings import EXPERTS, check_setting, make_env
 
 EVAL_SALT = 2  # evaluation episodes are drawn apart from demonstration episodes
 DEFAULT_EVAL_SEED = 0
@@ -55,7 +57,8 @@ class EvalResult:
 
     def endings(self) -> Counter:
         """Episodes by how they ended: ``"survived"``, or the pipe ahead at the crash: ``"single"``,
-        ``"double: divider"``, ``"double: other"``, ``"none"`` (floor or ceiling between pipes)."""
+        ``"double: divider"``, ``"double: other"``, ``"none"`` (floor or ceiling between pipes), and in the
+        tilt setting ``"tipped over"``."""
         return Counter(self.episode_endings())
 
     def episode_endings(self) -> list[str]:
@@ -65,6 +68,8 @@ class EvalResult:
         for crash, kind in zip(self.crashes, kinds):
             if crash is None:
                 endings.append("survived")
+            elif crash == "tilt":
+                endings.append("tipped over")
             elif kind == "double":
                 endings.append("double: divider" if crash == "divider" else "double: other")
             else:
@@ -83,7 +88,7 @@ class EvalResult:
 
 def chunk_function(policy) -> Callable:
     """Wrap ``policy`` as ``f(states (B, 4) float32 numpy, envs) -> (B, 20) float32 numpy``."""
-    if isinstance(policy, Expert):
+    if isinstance(policy, EXPERTS):
         return lambda states, envs: policy.plan_batch(envs)
     if not callable(policy):
         raise TypeError(
@@ -162,13 +167,13 @@ def evaluate(
     two policies evaluated with one seed are compared on identical episodes.
     ``record_paths`` keeps where each bird flew (:attr:`EvalResult.paths`).
     """
-    check_mode(mode)
+    check_setting(mode)
     if n_episodes < 1:
         raise ValueError(f"n_episodes must be at least 1, got {n_episodes}")
     if not 1 <= execute_steps <= ACTION_CHUNK:
         raise ValueError(f"execute_steps must lie in [1, {ACTION_CHUNK}], got {execute_steps}")
     act = chunk_function(policy)
-    envs = [FlappyEnv(mode) for _ in range(n_episodes)]
+    envs = [make_env(mode) for _ in range(n_episodes)]
     obs = np.stack([env.reset(seed=s)[0] for env, s in zip(envs, episode_seeds(seed, n_episodes, salt=EVAL_SALT))])
     paths = [[env.bird_position] for env in envs] if record_paths else None
     from flappy.progress import progress_bar
@@ -203,7 +208,8 @@ def evaluate(
         lengths=np.array([env.steps for env in envs]),
         crashes=[env.crash for env in envs],
         pipes_passed=np.array([env.pipes_passed for env in envs]),
-        crash_pipe_kinds=[_pipe_kind(env) if env.crash else None for env in envs],
+        # A bird that tipped over crashed into no pipe: its kind is None, as between pipes.
+        crash_pipe_kinds=[_pipe_kind(env) if env.crash not in (None, "tilt") else None for env in envs],
         paths=None if paths is None else [np.array(path, dtype=np.float32) for path in paths],
     )
 
@@ -241,9 +247,9 @@ def record_rollout(
     render: bool = True,
 ) -> Rollout:
     """Run episode ``episode`` of :func:`evaluate`'s seed ``seed`` alone, keeping frames and plans."""
-    check_mode(mode)
+    check_setting(mode)
     act = chunk_function(policy)
-    env = FlappyEnv(mode)
+    env = make_env(mode)
     obs, _ = env.reset(seed=episode_seeds(seed, episode + 1, salt=EVAL_SALT)[episode])
     states, plans, frames, path = [], [], [], [env.bird_position]
     with _torch_seeded(seed):

@@ -98,3 +98,27 @@ def test_dagger_without_problem_1_beside_it_says_so_in_one_line(tmp_path):
         f"error: Problem 1's BCPolicy and bc_loss could not be loaded (no p1_behaviour_cloning.ipynb in {tmp_path} or "
         "a folder below it: run from your homework folder or pass --notebook PATH): Problem 3's learner is Problem "
         "1's; put your P1 notebook beside it"]
+
+
+def test_the_tilt_setting_has_its_expert_and_refuses_flow_matching_in_one_line(tmp_path):
+    out = run_cli("--method", "expert", "--env", "tilt", "--episodes", "3", "--json", "--quiet",
+                  "--results-dir", str(tmp_path), cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout.strip().splitlines()[-1])["mean"] == 1000
+    out = run_cli("--method", "bc_flow", "--env", "tilt", "--notebook", "x.ipynb", "--quiet", cwd=tmp_path)
+    assert out.returncode == 1
+    assert out.stderr.strip().splitlines() == [
+        "error: bc_flow flies the easy and hard courses; the tilt setting is Problem 3's: use bc or dagger"]
+
+
+@pytest.mark.slow
+def test_in_the_tilt_setting_bc_tips_over_and_dagger_flies(tmp_path):
+    from autograder.course.paths import P1_NOTEBOOK, P3_NOTEBOOK, source_notebook
+
+    means = {}
+    for method, notebook in (("bc", P1_NOTEBOOK), ("dagger", P3_NOTEBOOK)):
+        out = run_cli("--method", method, "--env", "tilt", "--notebook", str(source_notebook(notebook)), "--json",
+                      "--quiet", "--results-dir", str(tmp_path), cwd=tmp_path)
+        assert out.returncode == 0, out.stderr
+        means[method] = json.loads(out.stdout.strip().splitlines()[-1])["mean"]
+    assert means["bc"] <= 300 and means["dagger"] >= 950, means

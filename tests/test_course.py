@@ -118,21 +118,23 @@ def test_every_pass_mark_a_notebook_or_the_docs_name_is_the_graders_own():
     import re
 
     from autograder.course.paths import P1_NOTEBOOK, P2_NOTEBOOK, P3_NOTEBOOK
-    from autograder.course.thresholds import BC_EASY_MIN_MEAN, DAGGER_HARD_MIN_MEAN, FM_HARD_MIN_MEAN
+    from autograder.course.thresholds import (BC_EASY_MIN_MEAN, DAGGER_HARD_MIN_MEAN, DAGGER_TILT_MIN_MEAN,
+                                              FM_HARD_MIN_MEAN)
     from flappy.dagger import FLIES_THE_COURSE
 
     def said(text: str) -> set[float]:
         return {float(x) for match in re.findall(PASS_MARK_TEXT, text) for x in match if x}
 
     marks = {P1_NOTEBOOK: {BC_EASY_MIN_MEAN}, P2_NOTEBOOK: {FM_HARD_MIN_MEAN},
-             P3_NOTEBOOK: {DAGGER_HARD_MIN_MEAN, FLIES_THE_COURSE}}
+             P3_NOTEBOOK: {DAGGER_HARD_MIN_MEAN, DAGGER_TILT_MIN_MEAN, FLIES_THE_COURSE}}
     for folder in (SOURCE_DIR, RELEASE_DIR):
         for name, allowed in marks.items():
             found = said((folder / name).read_text())
             assert found and found <= allowed, (folder.name, name, found - allowed)
     rows = {line.split("`")[1]: line for line in (ROOT / "docs" / "grading.md").read_text().splitlines()
             if line.startswith("| P") and line.count("`") >= 2}
-    by_task = {"test_bc_easy": BC_EASY_MIN_MEAN, "test_fm_hard": FM_HARD_MIN_MEAN, "test_dagger_hard": DAGGER_HARD_MIN_MEAN}
+    by_task = {"test_bc_easy": BC_EASY_MIN_MEAN, "test_fm_hard": FM_HARD_MIN_MEAN, "test_dagger_hard": DAGGER_HARD_MIN_MEAN,
+               "test_dagger_tilt": DAGGER_TILT_MIN_MEAN}
     for task, mark in by_task.items():
         assert said(rows[task]) == {mark}, rows[task]
 

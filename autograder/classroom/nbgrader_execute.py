@@ -60,7 +60,7 @@ NOTE_MARK = "autograder_note"  # metadata key of that first cell
 STUDIES = {
     "p1_behaviour_cloning": ["code-17b", "code-17c"],
     "p2_flow_matching": ["code-15", "code-15b", "code-17", "code-17b"],
-    "p3_dagger": ["code-09", "code-10"],
+    "p3_dagger": ["code-09", "code-tilt-3", "code-tilt-4", "code-10"],
 }
 
 

@@ -14,6 +14,13 @@ points of ``test_fm_sample``. A missing clamp flies too (the samples stay inside
 [0, 1]), and so does an interpolate that reuses one batch of noise on every call; any
 other wrong interpolate or loss trains a policy that crashes. A part that is wrong but
 still flies loses only the points of its own task.
+
+Problem 3's two end-to-end tasks, measured with the grader's loop (training seed 0, the
+grading courses): in the tilt setting the reference flies 1000; every entry whose data are
+not labels at the learner's own states tips over there (the expert's own path 73, no expert
+at all 60, the learner's own chunks 104, a random-gap or upper-gap expert of its own 55 and
+61), while on the hard course the expert's path and the call without the states still fly
+1000. The beta bugs, new data first and the correct variants fly 1000 in both.
 """
 
 from __future__ import annotations
@@ -77,12 +84,15 @@ STEP = "            x = x + dt * model(x, state, tau)\n"
 END = "        return x.clamp(0.0, 1.0)\n"
 LOSS_T = "    t = torch.rand(actions.shape[0], device=actions.device)\n"
 LOSS = "    return F.mse_loss(policy.model(x_t, states, t), velocity)\n"
-LABELS = "        labels[rows] = expert.plan_at(visited.layout(key), visited.bird_x[rows])\n"
+LABELS = "        labels[rows] = expert.plan_at(visited.layout(key), visited.bird_x[rows], visited.states[rows])\n"
 LABEL_BODY = ("    labels = np.zeros((len(visited), ACTION_CHUNK), dtype=np.float32)\n"
               "    for key in np.unique(visited.layout_keys):\n        rows = visited.layout_keys == key\n" + LABELS
               + "    return labels\n")
 AGGREGATE = "    return np.concatenate([states, new_states]), np.concatenate([actions, new_actions])\n"
 BETA = "    beta = config.beta0 * config.beta_decay ** iteration\n"
+FLY = "    visited = collect_visited(policy, expert, config.mode, config.episodes_per_iteration, beta,\n"
+ITERATION = (BETA + FLY + "                              config.rollout_seed(iteration))\n"
+             "    return aggregate(states, actions, visited.states, label_with_expert(expert, visited))\n")
 
 BUGS = [
     # -- sample ----------------------------------------------------------------
@@ -144,23 +154,38 @@ BUGS = [
         "absolute instead of squared error", test_bc_loss=1),
     # -- P3 --------------------------------------------------------------------
     _p3("labels_from_the_learner", "dagger_label", LABEL_BODY, "    return visited.chunks\n",
-        "the learner's own chunks as labels: DAgger learns nothing new", test_dagger_label=1, test_dagger_hard=0),
+        "the learner's own chunks as labels: DAgger learns nothing new", test_dagger_label=1, test_dagger_hard=0,
+        test_dagger_tilt=0),
     _p3("random_expert_labels", "dagger_label", LABELS,
         "        from flappy import Expert\n"
-        "        labels[rows] = Expert(seed=0).plan_at(visited.layout(key), visited.bird_x[rows])\n",
+        "        labels[rows] = Expert(seed=0).plan_at(visited.layout(key), visited.bird_x[rows], visited.states[rows])\n",
         "labels from a random-gap expert of its own",
-        test_dagger_label=1, test_dagger_hard=0),
+        test_dagger_label=1, test_dagger_hard=0, test_dagger_tilt=0),
     _p3("upper_expert_of_its_own", "dagger_label", LABELS,
         "        from flappy import Expert\n"
-        "        labels[rows] = Expert(0, 'upper').plan_at(visited.layout(key), visited.bird_x[rows])\n",
-        "right labels on the course's expert, but not from the expert it is given", test_dagger_label=2),
+        "        labels[rows] = Expert(0, 'upper').plan_at(visited.layout(key), visited.bird_x[rows], visited.states[rows])\n",
+        "right labels on the course's expert, but not from the expert it is given: height chunks for the tilt",
+        test_dagger_label=2, test_dagger_tilt=0),
     _p3("only_the_last_iteration", "dagger_aggregate", AGGREGATE, "    return new_states, new_actions\n",
-        "keeps only the newest labels; the learner still flies on 2 episodes of its own states", test_dagger_aggregate=0),
+        "keeps only the newest labels; the learner still flies the hard course on 2 episodes of its own states, "
+        "but with the tilt its second learner crashes early and hands back fewer pairs than it was given",
+        test_dagger_aggregate=0, test_dagger_tilt=0),
     _p3("new_data_first", "dagger_aggregate", AGGREGATE,
         "    return np.concatenate([new_states, states]), np.concatenate([new_actions, actions])\n",
         "the right data in the wrong order", test_dagger_aggregate=0),
     _p3("beta_never_decays", "dagger_iteration", BETA, "    beta = config.beta0\n",
         "the expert keeps half of the queries: right at iteration 0 only", test_dagger_iteration=1),
+    _p3("labels_without_the_states", "dagger_label", LABELS,
+        "        labels[rows] = expert.plan_at(visited.layout(key), visited.bird_x[rows])\n",
+        "the hard course's call alone: right there, but the tilt's expert needs the states",
+        test_dagger_label=2, test_dagger_tilt=0),
+    _p3("labels_from_the_expert_path", "dagger_iteration", FLY,
+        FLY.replace("collect_visited(policy, expert,", "collect_visited(expert, expert,"),
+        "flies the expert, not the learner: labels on the expert's own path, BC with more demonstrations; "
+        "enough on the hard course, not with the tilt", test_dagger_iteration=0, test_dagger_tilt=0),
+    _p3("plain_bc", "dagger_iteration", ITERATION, "    return states, actions\n",
+        "never asks the expert: every learner is BC on the start",
+        test_dagger_iteration=0, test_dagger_hard=0, test_dagger_tilt=0),
     _p3("beta_one_iteration_late", "dagger_iteration", BETA,
         "    beta = config.beta0 * config.beta_decay ** (iteration + 1)\n", "counts iterations from 1",
         test_dagger_iteration=0),
@@ -181,7 +206,8 @@ CORRECT_VARIANTS = [
         "            tau = torch.full((batch,), time, device=state.device)\n"),
     _p1("bc_explicit_mean", "bc_loss", "F.mse_loss(policy(states), actions)", "((policy(states) - actions) ** 2).mean()"),
     _p3("labels_row_by_row", "dagger_label", LABEL_BODY,
-        "    rows = [expert.plan_at(visited.layout(k), [x])[0] for k, x in zip(visited.layout_keys, visited.bird_x)]\n"
+        "    rows = [expert.plan_at(visited.layout(k), [x], s[None])[0]\n"
+        "            for k, x, s in zip(visited.layout_keys, visited.bird_x, visited.states)]\n"
         "    return np.array(rows, dtype=np.float32).reshape(-1, ACTION_CHUNK)\n"),
     _p3("aggregate_with_vstack", "dagger_aggregate", AGGREGATE,
         "    return np.vstack((states, new_states)), np.vstack((actions, new_actions))\n"),

@@ -86,6 +86,7 @@ TASKS = {
         Task("test_dagger_iteration", P3, 3),
         # The learners train in the harness (checks/dagger_reference.py): the worker runs only the rollouts.
         Task("test_dagger_hard", P3, 4, cpu_seconds=300, flights=True),
+        Task("test_dagger_tilt", P3, 4, cpu_seconds=300, flights=True),
     ]
 }
 

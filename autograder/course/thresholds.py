@@ -27,6 +27,7 @@ EVAL_SEED = 1  # courses the notebook's own evaluation (seed 0) never showed
 BC_EASY_MIN_MEAN = 900.0
 
 DAGGER_HARD_MIN_MEAN = 900.0
+DAGGER_TILT_MIN_MEAN = 900.0
 
 FM_HARD_MIN_MEAN = 750.0
 

@@ -17,7 +17,8 @@ def describe_episodes(result, policy: str) -> str:
     lengths = np.asarray(result.lengths)
     ended = result.endings()
     crashed = len(lengths) - ended["survived"]
-    line = (f"measured by the grader: {policy} flew {len(lengths)} episodes of the {result.mode} course "
+    course = "tilt setting's hard course" if result.mode == "tilt" else f"{result.mode} course"
+    line = (f"measured by the grader: {policy} flew {len(lengths)} episodes of the {course} "
             f"(seed {result.seed}), {result.mean:.1f} ± {result.std:.1f} steps (min {lengths.min():.0f}, median "
             f"{np.median(lengths):.0f}, max {lengths.max():.0f}); {ended['survived']} reached the "
             f"{MAX_STEPS}-step limit")
@@ -25,7 +26,8 @@ def describe_episodes(result, policy: str) -> str:
         return line + ", none crashed"
     places = [f"{ended[key]} {label}" for key, label in (
         ("single", "at a single pipe"), ("double: divider", "on a double pipe's divider"),
-        ("double: other", "elsewhere at a double pipe"), ("none", "with no pipe ahead")) if ended[key]]
+        ("double: other", "elsewhere at a double pipe"), ("none", "with no pipe ahead"),
+        ("tipped over", "tipped over")) if ended[key]]
     return line + f"; {crashed} crashed: " + ", ".join(places)
 
 
@@ -33,7 +35,8 @@ def describe_episodes(result, policy: str) -> str:
 ENDINGS = {"survived": ("reached the step limit", "tab:green"), "single": ("crashed at a single pipe", "tab:red"),
            "double: divider": ("crashed on a double pipe's divider", "tab:purple"),
            "double: other": ("crashed elsewhere at a double pipe", "tab:orange"),
-           "none": ("crashed with no pipe ahead", "tab:gray")}
+           "none": ("crashed with no pipe ahead", "tab:gray"),
+           "tipped over": ("tipped over (the tilt setting)", "tab:brown")}
 PATH_EVERY = 2  # steps between the points of a path kept for the figure (it is drawn a few hundred pixels wide)
 
 

@@ -26,9 +26,22 @@ def visited_states(learner_rule: str = "lower", beta: float = 0.3, seed: int = 1
     return Visited(**{k: (v[rows] if isinstance(v, np.ndarray) else v) for k, v in fields.items()})
 
 
-def labels_of(defs, expert_fields: dict, visited):
-    """The student's labels for ``visited``, with the expert and the states built where the student's code runs."""
-    expert = library_object(defs, "Expert", **expert_fields)
+def tilt_visited_states(seed: int = 5):
+    """A learner's visited states in the tilt setting: a constant push that tips the bird, now and then
+    corrected by the balancing expert. Its tilts leave the demonstrations' patch around level."""
+    from flappy import BalancingExpert
+    from flappy.dagger import collect_visited
+
+    def pushing(states):
+        return np.full((len(states), 20), 0.46, dtype=np.float32)
+
+    return collect_visited(pushing, BalancingExpert(0), "tilt", n_episodes=2, beta=0.3, seed=seed, progress=False)
+
+
+def labels_of(defs, expert_fields: dict, visited, expert: str = "Expert"):
+    """The student's labels for ``visited``, with the expert (the library's ``expert``, built from
+    ``expert_fields``) and the states built where the student's code runs."""
+    expert = library_object(defs, expert, **expert_fields)
     fields = {f.name: getattr(visited, f.name) for f in dataclasses.fields(visited)}
     return np.asarray(defs.label_with_expert(expert, library_object(defs, "Visited", **fields)))
 
@@ -37,7 +50,7 @@ def mismatch(got: np.ndarray, visited, expected: np.ndarray, who: str) -> str | 
     """Why ``got`` is not ``expected`` (the labels of ``who``), in a student's words, or None when it is."""
     if got.shape != expected.shape:
         return (f"label_with_expert returned shape {got.shape} for {len(visited)} visited states; it must return "
-                f"({len(visited)}, 20): one chunk of 20 target heights per state")
+                f"({len(visited)}, 20): one chunk of 20 per state")
     if np.allclose(got, expected, atol=1e-5):
         return None
     if np.allclose(got, visited.chunks, atol=1e-5):
@@ -45,8 +58,8 @@ def mismatch(got: np.ndarray, visited, expected: np.ndarray, who: str) -> str | 
                 "are what the expert would have done at those states: ask the expert")
     wrong = np.flatnonzero(np.abs(got - expected).max(axis=1) > 1e-5)
     return (f"label_with_expert's chunks differ from those of {who} at {len(wrong)} of {len(visited)} visited states "
-            f"(the first at row {wrong[0]}): each row must be the chunk the expert plans at that row's layout "
-            "and bird position")
+            f"(the first at row {wrong[0]}): each row must be the chunk the expert plans at that row's layout, "
+            "bird position and state: expert.plan_at(layout, bird_x, states)")
 
 
 @points(1)

@@ -1,5 +1,7 @@
 """P3 end to end: DAgger with the student's dagger_iteration (their labels, their aggregation) flies hard.
 
+``dagger_with`` is the loop of both of P3's end-to-end tasks (this one, and checks/dagger_tilt.py).
+
 The loop is the grader's: it trains a fresh learner of its own (checks/dagger_reference.py) on the
 data so far, hands it to the student's dagger_iteration in the worker, whose rollouts
 call it for their chunks, and takes back the aggregated data. The last learner flies the
@@ -14,15 +16,15 @@ import pytest
 from autograder.course.thresholds import DAGGER_HARD_MIN_MEAN, EVAL_SEED, TRAIN_SEED
 
 
-def _data_back(value, before: int):
+def _data_back(value, before: int, state_dim: int):
     if not isinstance(value, (tuple, list)) or len(value) != 2:
         raise AssertionError(f"dagger_iteration returned {type(value).__name__}, not two arrays: return "
                              "(states, actions), all the data so far")
     states, actions = (np.asarray(v, dtype=np.float32) for v in value)
     n = len(states)
-    if states.shape != (n, 4) or actions.shape != (n, 20) or n < before:
+    if states.shape != (n, state_dim) or actions.shape != (n, 20) or n < before:
         raise AssertionError(f"dagger_iteration returned states {states.shape} and actions {actions.shape} from "
-                             f"{before} pairs; it must return (N, 4) and (N, 20) with N >= {before}")
+                             f"{before} pairs; it must return (N, {state_dim}) and (N, 20) with N >= {before}")
     if not (np.isfinite(states).all() and np.isfinite(actions).all()):
         raise AssertionError("dagger_iteration returned NaN or infinite values")
     return states, np.clip(actions, 0.0, 1.0)
@@ -36,21 +38,25 @@ def dagger_with(defs, config, seed: int):
     from flappy import evaluate
     from flappy.recipes import start_of_dagger
     from flappy.public_checks import library_object
+    from flappy.settings import STATE_DIMS
     from flappy.training import train
 
-    states, actions = start_of_dagger(progress=False)
-    expert = library_object(defs, "Expert", seed=0, rule="upper")
+    states, actions = start_of_dagger(progress=False, setting=config.mode)
+    if config.mode == "tilt":
+        expert = library_object(defs, "BalancingExpert", seed=0)
+    else:
+        expert = library_object(defs, "Expert", seed=0, rule="upper")
     settings = library_object(defs, "DaggerConfig", **dataclasses.asdict(config))
     train_config = dataclasses.replace(config.train, seed=seed)
     for done in range(config.iterations + 1):
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
-            learner = GradersLearner(rollout_batch=config.episodes_per_iteration)
+            learner = GradersLearner(rollout_batch=config.episodes_per_iteration, state_dim=STATE_DIMS[config.mode])
         run = train(learner, squared_error, states, actions, train_config, progress=False)
         if done == config.iterations:
             break
         states, actions = _data_back(defs.dagger_iteration(learner, states, actions, expert, done, settings),
-                                     len(states))
+                                     len(states), STATE_DIMS[config.mode])
     return evaluate(learner, config.mode, n_episodes=50, seed=EVAL_SEED, progress=False, record_paths=True), run
 
 

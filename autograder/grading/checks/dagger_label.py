@@ -12,13 +12,16 @@ from flappy.public_checks.dagger_label import (  # noqa: F401
     check_the_experts_own_choice_where_it_chose,
     labels_of,
     mismatch,
+    tilt_visited_states,
     visited_states,
 )
 
 
 @pytest.mark.points(1)
 def check_asks_the_expert_it_is_given(defs):
-    from flappy import Expert
+    """On the hard course with two other experts, and in the tilt setting with its balancing expert, whose
+    chunk depends on the states (the same function must serve both)."""
+    from flappy import BalancingExpert, Expert
 
     visited = visited_states(learner_rule="random", beta=0.5, seed=23)
     for fields, who in (({"seed": 0, "rule": "lower"}, "the lower-gap expert it was given"),
@@ -30,3 +33,11 @@ def check_asks_the_expert_it_is_given(defs):
                        "given: call expert.plan_at on its first argument")
         if problem:
             raise AssertionError(problem)
+    tilt = tilt_visited_states()
+    try:
+        got = labels_of(defs, {"seed": 0}, tilt, expert="BalancingExpert")
+    except TypeError as error:
+        raise AssertionError(f"in the tilt setting label_with_expert failed: {error}") from None
+    problem = mismatch(got, tilt, reference_labels(BalancingExpert(0), tilt), "the tilt setting's balancing expert")
+    if problem:
+        raise AssertionError(f"in the tilt setting (section 6): {problem}")

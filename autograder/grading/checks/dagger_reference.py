@@ -15,16 +15,17 @@ def reference_labels(expert, visited) -> np.ndarray:
     out = np.empty((len(visited), 20), dtype=np.float32)
     for course in np.unique(visited.layout_keys):
         where = np.flatnonzero(visited.layout_keys == course)
-        out[where] = expert.plan_at(visited.layout(course), visited.bird_x[where])
+        out[where] = expert.plan_at(visited.layout(course), visited.bird_x[where], visited.states[where])
     return out
 
 
 class GradersLearner(nn.Module):
-    """(B, 4) states -> (B, 20) chunks in (0, 1); called from the student's rollouts with numpy or tensors."""
+    """(B, 4) states (``state_dim`` of them: 6 in the tilt setting) -> (B, 20) chunks in (0, 1); called from the
+    student's rollouts with numpy or tensors."""
 
-    def __init__(self, width: int = 256, rollout_batch: int = 0):
+    def __init__(self, width: int = 256, rollout_batch: int = 0, state_dim: int = 4):
         super().__init__()
-        self.first = nn.Linear(4, width)
+        self.first = nn.Linear(state_dim, width)
         self.second = nn.Linear(width, width)
         self.out = nn.Linear(width, 20)
         self.rollout_batch = rollout_batch  # episodes the student's code may fly side by side (autograder.grading.worker_client)
