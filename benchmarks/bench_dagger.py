@@ -145,7 +145,15 @@ def tilt_setting(p1, p3, seeds) -> dict:
         row = " | ".join(f"{r[i][0]:,}, {r[i][1]:.0f}, {b[i]:.0f}" for r, b in zip(runs, as_many))
         median = f"{figures['labels'][i]:,}, {figures['dagger'][i]:.0f}, {figures['bc_as_many'][i]:.0f}"
         lines.append(f"| {'the start' if i == 0 else f'iteration {i}'} | {row} | {median} |")
-    lines += ["", f"- BC on {BC_MANY:,} of the balancing expert's pairs: median {figures['bc_10000']:.0f} "
+    after = range(1, len(labels))
+    targets = [("the expert ≥ 990", figures["expert"] >= 990), ("DAgger's last ≥ 950", figures["dagger"][-1] >= 950),
+               ("BC on as many ≤ 300 after the start", all(figures["bc_as_many"][i] <= 300 for i in after)),
+               (f"BC on {BC_MANY:,} ≤ 500", figures["bc_10000"] <= 500),
+               ("DAgger above BC on as many after the start",
+                all(figures["dagger"][i] > figures["bc_as_many"][i] for i in after))]
+    lines += ["", "- The setting's targets (medians): " + "; ".join(
+        f"{what}: {'met' if met else 'MISSED'}" for what, met in targets) + "."]
+    lines += [f"- BC on {BC_MANY:,} of the balancing expert's pairs: median {figures['bc_10000']:.0f} "
               f"({', '.join(f'{v:.0f}' for v in many)}).",
               f"- One DAgger run: median {statistics.median(seconds):.0f} s ({', '.join(f'{s:.0f}' for s in seconds)}).",
               "", "```json", json.dumps(figures), "```"]

@@ -1,6 +1,6 @@
 """The measurements behind the end-to-end pass marks of ``autograder/course/thresholds.py``.
 
-    python -m benchmarks.bench_pass_marks [--seeds 0 1 2] [--problems 1 2 3]
+    python -m benchmarks.bench_pass_marks [--seeds 0 1 2] [--problems 1 2 3] [--dagger-settings hard tilt]
 
 Trains with the reference blanks exactly as the graded tasks do (flow matching for
 ``FM_HARD_TRAIN`` steps, BC with the notebook's budget, ``GRADER_THREADS`` torch threads), evaluates on the grading
@@ -28,14 +28,18 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--problems", type=int, nargs="+", default=[1, 2, 3], choices=[1, 2, 3])
+    parser.add_argument("--dagger-settings", nargs="+", default=["hard", "tilt"], choices=["hard", "tilt"],
+                        help="Problem 3's settings to measure")
     args = parser.parse_args()
     torch.set_num_threads(thresholds.GRADER_THREADS)  # as the grader computes
     if 3 in args.problems:
         from flappy.progress import silenced
 
         with silenced():  # the notebooks' own rollouts ask for bars
-            dagger_marks(args.seeds)
-            tilt_marks(args.seeds)
+            if "hard" in args.dagger_settings:
+                dagger_marks(args.seeds)
+            if "tilt" in args.dagger_settings:
+                tilt_marks(args.seeds)
     if not {1, 2} & set(args.problems):
         return
     p1, p2, _ = reference_blanks()

@@ -20,6 +20,7 @@ iteration itself passed in (the student's ``dagger_iteration``).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import dataclass, field
 
@@ -103,6 +104,10 @@ class DaggerConfig:
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"DaggerConfig.{name} must lie in [0, 1]; got {value!r}")
+
+    def with_seed(self, seed: int) -> "DaggerConfig":
+        """The same run with training seed ``seed``: its learners, its rollouts' courses and coins."""
+        return dataclasses.replace(self, seed=int(seed), train=dataclasses.replace(self.train, seed=int(seed)))
 
     def rollout_seed(self, iteration: int) -> int:
         """The seed of iteration ``iteration``'s learner episodes: new courses every iteration."""
@@ -221,6 +226,27 @@ def run_dagger(iteration_fn, make_policy, loss_fn, states, actions, expert, conf
         result = evaluate(policy, config.mode, n_episodes=evaluate_episodes, seed=eval_seed, progress=progress)
         history.append(DaggerIteration(iteration, len(states), result, time.perf_counter() - start))
     return policy, history
+
+
+def as_many_pairs(history, demos, make_policy, loss_fn, config: DaggerConfig, evaluate_episodes: int = 50,
+                  eval_seed: int = 0, progress: bool = True) -> dict:
+    """BC beside DAgger: ``{labels: EvalResult}`` of a learner trained on as many of ``demos``' first pairs as
+    each DAgger iteration of ``history`` had labels (the start is DAgger's own first learner, already BC)."""
+    import torch
+
+    from flappy.rollout import evaluate
+    from flappy.training import train
+
+    results = {history[0].labels: history[0].result}
+    for step in history[1:]:
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(config.train.seed)
+            learner = make_policy()
+        train(learner, loss_fn, *first_steps(demos, step.labels), config.train, progress=progress,
+              desc=f"training BC on {step.labels} of the expert's pairs")
+        results[step.labels] = evaluate(learner, config.mode, n_episodes=evaluate_episodes, seed=eval_seed,
+                                        progress=progress)
+    return results
 
 
 def first_steps(demos, n_steps: int):

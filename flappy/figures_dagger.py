@@ -172,3 +172,32 @@ def plot_tilt_states(demo_states, visited, labels, label: str = "BC's learner"):
                  f"±{np.abs(tilt).max():.2f}", fontsize=10)
     fig.tight_layout()
     return fig
+
+
+def plot_label_budget(runs: dict, title: str = "the tilting bird"):
+    """DAgger against BC per expert label, over training seeds: mean episode length against labels trained on.
+
+    ``runs``: ``{training seed: (history, bc_results)}``, ``history`` the :class:`flappy.dagger.DaggerIteration`
+    rows of one DAgger run and ``bc_results`` ``{labels: EvalResult}`` of BC on as many of the expert's own
+    pairs (:func:`flappy.dagger.as_many_pairs`). One line per seed and method.
+    """
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(8, 3.8))
+    for n, (seed, (history, bc_results)) in enumerate(sorted(runs.items())):
+        labels = [h.labels for h in history]
+        ax.plot(labels, [h.result.mean for h in history], marker="o", color="tab:blue", alpha=0.9,
+                label="DAgger: labels at the learner's states" if n == 0 else None)
+        sizes = sorted(bc_results)
+        ax.plot(sizes, [bc_results[s].mean for s in sizes], marker="s", markersize=4, linestyle="--",
+                color=BC_COLOUR, alpha=0.9, label="BC: as many of the expert's own pairs" if n == 0 else None)
+        ax.annotate(f"seed {seed}", (labels[-1], history[-1].result.mean), textcoords="offset points",
+                    xytext=(4, -12 - 10 * n), fontsize=7, color="tab:blue")
+    ax.axhline(MAX_STEPS, color=EXPERT_COLOUR, linestyle=":", linewidth=1.2, label="the expert")
+    ax.xaxis.set_major_formatter(_thousands())
+    ax.set_xlabel("expert labels trained on")
+    ax.set_ylabel("mean episode length")
+    ax.set_ylim(0, MAX_STEPS * 1.12)
+    ax.legend(fontsize=8, loc="center right")
+    ax.set_title(f"{title}: DAgger and BC per label, {len(runs)} training seeds", fontsize=10)
+    fig.tight_layout()
+    return fig

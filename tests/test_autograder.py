@@ -171,14 +171,15 @@ def test_catalogue_on_the_quick_tasks(submission, tmp_path):
 
 # Entries whose graded training is a policy of their own (the others behave as the reference
 # and share its training): 35 to 50 s each on 2 cores at a 43 ms training step. `make test`
-# runs two of P2's (velocity_sign fails the hard course, sum_not_mean passes it) and one of
-# P3's (labels_from_the_learner fails it; the reference's flight is graded by the answer-key
+# runs two of P2's (velocity_sign fails the hard course, sum_not_mean passes it) and two of
+# P3's (labels_from_the_learner fails both settings, labels_from_the_expert_path flies the hard
+# course and tips over with the tilt; the reference's flights are graded by the answer-key
 # tests); `make test-catalogue` runs the others.
 OWN_TRAINING_CATALOGUE_ONLY = {"rand_noise", "swapped_noise_and_data", "shared_noise", "noise_not_resampled",
                                "rand_vs_randn_tau", "one_tau_per_batch", "loss_against_x1", "fixed_tau",
                                "missing_clamp", "random_expert_labels", "upper_expert_of_its_own",
                                "only_the_last_iteration", "new_data_first", "beta_one_iteration_late", "labels_row_by_row",
-                               "aggregate_with_vstack", "beta_never_decays"}
+                               "aggregate_with_vstack", "beta_never_decays", "labels_without_the_states", "plain_bc"}
 
 
 @pytest.mark.slow

@@ -107,3 +107,29 @@ def test_the_graders_learner_answers_the_students_rollouts_only_up_to_its_episod
             refuse_unexpected_sizes(object(), [np.zeros(shape, np.float32)], {}, asked, rollout_batches=6)
     with pytest.raises(Refused):  # without a rollout the batch is the check's alone
         refuse_unexpected_sizes(object(), [np.zeros((6, 4), np.float32)], {}, asked)
+
+
+def test_bc_on_as_many_pairs_trains_one_learner_per_iteration_on_the_first_pairs():
+    from flappy.dagger import DaggerIteration, as_many_pairs
+    from flappy.rollout import EvalResult
+
+    demos = collect_demos("tilt", 2, progress=False)
+    start = EvalResult("tilt", 0, np.array([7]))
+    history = [DaggerIteration(0, 250, start, 0.0), DaggerIteration(1, 900, None, 0.0),
+               DaggerIteration(2, 1500, None, 0.0)]
+    config = DaggerConfig(mode="tilt", train=TrainConfig(steps=3, batch_size=16, warmup_steps=0)).with_seed(2)
+    assert config.seed == 2 and config.train.seed == 2 and config.rollout_seed(1) == 2001
+    def learner():
+        from flappy.recipes import TILT_STATE_DIM
+
+        net = torch.nn.Sequential(torch.nn.Linear(TILT_STATE_DIM, 20), torch.nn.Sigmoid())
+        return net
+
+    def loss(policy, states, actions):
+        return ((policy(states) - actions) ** 2).mean()
+
+    results = as_many_pairs(history, demos, learner, loss, config, evaluate_episodes=2, progress=False)
+    assert list(results) == [250, 900, 1500] and results[250] is start
+    assert all(r.mode == "tilt" and len(r.lengths) == 2 for r in (results[900], results[1500]))
+    again = as_many_pairs(history, demos, learner, loss, config, evaluate_episodes=2, progress=False)
+    assert np.array_equal(again[1500].lengths, results[1500].lengths)

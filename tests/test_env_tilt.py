@@ -1,5 +1,7 @@
 """Problem 3's tilt setting: a bird that must keep its balance, its expert, and the one labelling call."""
 
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -120,3 +122,15 @@ def test_the_tilt_is_drawn_on_the_frame():
     level = env.render()
     env.tilt = 0.4
     assert level.shape == env.render().shape and not np.array_equal(level, env.render())
+
+
+def test_the_numbers_problem_3_and_the_docs_state_are_the_environments():
+    from autograder.course.paths import P3_NOTEBOOK, RELEASE_DIR, SOURCE_DIR
+
+    efold_steps = round(1.0 / np.sqrt(TILT_INSTABILITY) / DT)
+    for path in (SOURCE_DIR / P3_NOTEBOOK, RELEASE_DIR / P3_NOTEBOOK):
+        text = " ".join(path.read_text().replace('\\n",\n', " ").replace('"', " ").split())
+        assert f"Past a tilt of {TILT_LIMIT:g} radians" in text, path
+        assert f"by a factor e about every {efold_steps} steps" in text, path
+    docs = " ".join((Path(__file__).parents[1] / "docs" / "environment.md").read_text().split())
+    assert f"e-fold every {efold_steps} steps" in docs and f"a tilt past {TILT_LIMIT:g} radians" in docs

@@ -14,6 +14,12 @@ benchmarks/RESULTS.md, "Pass marks"):
   1000 for training seeds 0, 1, 2; with the learner's own chunks as labels 199, 728, 309;
   with a random-gap labeller 199, 199, 255; the start alone (250 pairs) 255, 354, 249.
   Pass mark 900 (section "Pass marks, Problem 3").
+* ``test_dagger_tilt`` — the same loop in the tilt setting (``TILT_DAGGER``): 1000 for training
+  seeds 0, 1, 2; labels on the expert's own path 73, 73, 75; no expert asked (plain BC) 60, 57,
+  57; the learner's own chunks as labels 104, 115, 68; the hard course's labelling call without
+  the states raises (0); the start alone 60, 61, 59. A beta that never decays flies 1000.
+  Pass mark 900, as on the hard course: everything that must fail tips over below 120
+  (section "Pass marks, Problem 3 (tilt)").
 
 Grading trains for the notebook's steps, no fewer: the recipe was chosen as the shortest that
 flies a median of 950 or more over 3 seeds (benchmarks/RESULTS.md, "Flow matching's training
