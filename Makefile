@@ -31,8 +31,7 @@ demo: $(STAMP) sandbox-deps
 	$(RUN) $(BIN)/python -m flappy --method dagger --env hard --notebook source/hw1/p3_dagger.ipynb
 	$(RUN) $(BIN)/python -m flappy --method bc --env tilt --notebook source/hw1/p1_behaviour_cloning.ipynb
 	$(RUN) $(BIN)/python -m flappy --method dagger --env tilt --notebook source/hw1/p3_dagger.ipynb
-	$(RUN) $(BIN)/python -m flappy.compare results/bc_hard.txt results/bc_flow_hard.txt results/dagger_hard.txt \
-		results/bc_tilt.txt results/dagger_tilt.txt
+	$(RUN) $(BIN)/python -m flappy.compare results/bc_hard.txt results/bc_flow_hard.txt results/dagger_hard.txt results/bc_tilt.txt results/dagger_tilt.txt
 
 # Student notebooks from the instructor notebooks (nbgrader generate_assignment).
 release: $(STAMP)
