@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import os
+from datetime import date
 import shutil
 import tempfile
 from pathlib import Path
@@ -21,7 +22,7 @@ from pathlib import Path
 from autograder.course.paths import ASSIGNMENT, NOTEBOOKS, ROOT, tool_env
 from autograder.course.upkeep import fill_reference_answers, run_top_to_bottom
 from benchmarks.bench_demo import training_step
-from benchmarks.results import machine_line, write_section
+from benchmarks.results import machine_line, section_lines, write_section
 
 
 def run_all(folder: Path, name: str, cache: str) -> float:
@@ -41,24 +42,27 @@ def main() -> None:
     for name in NOTEBOOKS:  # all three: P2 and P3 read Problem 1's answers from the notebook beside them
         shutil.copy(ROOT / "release" / ASSIGNMENT / name, answered / name)
         fill_reference_answers(answered / name)
-    rows = []
+    # A notebook not measured this time keeps its row of an earlier run, which says when and at which step.
+    rows = {line.split("`")[1]: line for line in section_lines("Notebooks")
+            if line.startswith("| `") and line.count("|") == 5}
     for name in args.only:
         key = run_all(ROOT / "source" / ASSIGNMENT, name, tempfile.mkdtemp(prefix="bench-notebooks-cache-"))
         student = run_all(answered, name, tempfile.mkdtemp(prefix="bench-notebooks-cache-"))
-        rows.append(f"| `{name}` | {key:.0f} s ({key / 60:.1f} min) | {student:.0f} s ({student / 60:.1f} min) |")
-        print(rows[-1], flush=True)
+        rows[name] = (f"| `{name}` | {key:.0f} s ({key / 60:.1f} min) | {student:.0f} s ({student / 60:.1f} min) | "
+                      f"{date.today().isoformat()}, {step} |")
+        print(rows[name], flush=True)
     body = "\n".join([
         machine_line(),
-        f"`make bench`'s training step right before: {step}.",
         "",
-        f"Command: `python -m benchmarks.bench_notebooks --only {' '.join(args.only)}` (top to bottom with nbclient: "
+        "Command: `python -m benchmarks.bench_notebooks [--only NOTEBOOK...]` (top to bottom with nbclient: "
         "the answer key of `source/`, then the release notebook with the reference answers filled in; one torch "
-        f"thread, no demonstrations cached; {os.cpu_count()} cores, nothing else running).",
+        f"thread, no demonstrations cached; {os.cpu_count()} cores, nothing else running). Each row says when it "
+        "was measured and `make bench`'s training step right before.",
         "",
         "| notebook | the answer key (its hidden checks run too) | the release with the reference answers (a student's "
-        "Run All) |",
-        "|---|---|---|",
-        *rows,
+        "Run All) | measured, `make bench` step |",
+        "|---|---|---|---|",
+        *(rows[name] for name in NOTEBOOKS if name in rows),
     ])
     write_section("Notebooks", body)
 
