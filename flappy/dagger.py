@@ -41,8 +41,8 @@ FLIES_THE_COURSE = 950.0  # what P3's own check asks of DAgger's last learner on
 class Visited:
     """States a rollout reached, and what the expert needs to label them; N rows, one per step.
 
-    ``states (N, 4)`` float32 (``(N, 6)`` in the tilt setting): the observations; ``chunks (N, 20)`` float32: the chunk being
-    flown at that step (the learner's, or the expert's where it had taken over);
+    ``states (N, 4)`` float32 (``(N, 6)`` in the tilt setting): the observations; ``chunks (N, 20)``
+    float32: the chunk being flown at that step (the learner's, or the expert's where it had taken over);
     ``layout_keys (N,)`` int64 and ``bird_x (N,)`` float64: the course and the bird's
     position along it; ``episode (N,)`` int64; ``expert_in_control (N,)`` bool.
     """
@@ -58,8 +58,8 @@ class Visited:
     def __post_init__(self):
         check_setting(self.mode)
         n = len(self.states)
-        shapes = {"states": (n, STATE_DIMS[self.mode]), "chunks": (n, ACTION_CHUNK), "layout_keys": (n,), "bird_x": (n,),
-                  "episode": (n,), "expert_in_control": (n,)}
+        shapes = {"states": (n, STATE_DIMS[self.mode]), "chunks": (n, ACTION_CHUNK), "layout_keys": (n,),
+                  "bird_x": (n,), "episode": (n,), "expert_in_control": (n,)}
         for name, shape in shapes.items():
             if np.shape(getattr(self, name)) != shape:
                 raise ValueError(f"Visited.{name} has shape {np.shape(getattr(self, name))}, expected {shape} "

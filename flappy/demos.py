@@ -51,7 +51,8 @@ class Demos:
 
     def __post_init__(self):
         n = len(self.states)
-        if self.states.shape != (n, STATE_DIMS[check_setting(self.mode)]) or self.actions.shape != (n, ACTION_CHUNK) or self.episode.shape != (n,):
+        state_dim = STATE_DIMS[check_setting(self.mode)]
+        if self.states.shape != (n, state_dim) or self.actions.shape != (n, ACTION_CHUNK) or self.episode.shape != (n,):
             raise ValueError(
                 f"inconsistent demonstrations: states {self.states.shape}, actions {self.actions.shape}, "
                 f"episode {self.episode.shape}"

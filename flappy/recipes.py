@@ -49,17 +49,19 @@ TILT_STATE_DIM = 6
 
 # Every set of demonstrations the notebooks collect, as ``(mode, n_episodes, seed, rule)``
 # (P1: easy and hard, the data study's 300 and 1000 episodes, the upper-gap expert; P2, P3 and the
-# grader: hard and the upper-gap expert's). ``flappy.demos.prepare_demos(LESSON_DEMOS)`` collects them ahead of time.
+# grader: hard and the upper-gap expert's; P3 and its grader: the tilt setting's balancing expert).
+# ``flappy.demos.prepare_demos(LESSON_DEMOS)`` collects them ahead of time.
 DATA_STUDY_EPISODES = (300, 1000)
 LESSON_DEMOS = (
     ("easy", DEMO_EPISODES, DEMO_SEED, "random"),
     ("hard", DEMO_EPISODES, DEMO_SEED, "random"),
     *(("hard", n, DEMO_SEED, "random") for n in DATA_STUDY_EPISODES),
     ("hard", DEMO_EPISODES, DEMO_SEED, "upper"),
+    ("tilt", DEMO_EPISODES, DEMO_SEED, "upper"),
 )
 # Those the cells before the studies at the end of each notebook collect (P1 and P2: easy and hard; P3 the
-# upper-gap expert's too); the studies collect the rest.
-BEFORE_THE_STUDIES_DEMOS = (*LESSON_DEMOS[:2], LESSON_DEMOS[-1])
+# upper-gap expert's and the balancing expert's too); the studies collect the rest.
+BEFORE_THE_STUDIES_DEMOS = (*LESSON_DEMOS[:2], *LESSON_DEMOS[-2:])
 
 
 def _require(defs, *names: str) -> None:

@@ -64,7 +64,8 @@ def test_prepare_demos_collects_what_is_missing_once(monkeypatch):
 
 
 def _collections_in(notebook_path) -> set:
-    """``(mode, n_episodes, seed, rule)`` of every ``collect_demos(...)`` call in the notebook's code cells.
+    """``(mode, n_episodes, seed, rule)`` of every ``collect_demos(...)`` call in the notebook's code cells, and
+    of every ``dagger_demos(setting)`` and ``start_of_dagger(setting=...)`` (Problem 3's expert's demonstrations).
 
     Arguments may be literals, constants of ``flappy.recipes`` or the variable of an
     enclosing ``for`` loop over a literal tuple; anything else fails the test, which
@@ -102,6 +103,12 @@ def _collections_in(notebook_path) -> set:
                 options = [values(args[name]) if name in args else [default]
                            for name, default in (("mode", "hard"), ("n_episodes", 100), ("seed", 0), ("rule", "random"))]
                 found.update(itertools.product(*options))
+            if isinstance(node, ast.Call) and getattr(node.func, "id", "") in ("dagger_demos", "start_of_dagger"):
+                given = {k.arg: k.value for k in node.keywords}
+                if node.func.id == "dagger_demos" and node.args:
+                    given["setting"] = node.args[0]
+                for setting in values(given["setting"]) if "setting" in given else ["hard"]:
+                    found.add((setting, recipes.DEMO_EPISODES, recipes.DEMO_SEED, recipes.DAGGER_RULE))
     return found
 
 

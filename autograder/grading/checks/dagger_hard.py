@@ -51,7 +51,8 @@ def dagger_with(defs, config, seed: int):
     for done in range(config.iterations + 1):
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
-            learner = GradersLearner(rollout_batch=config.episodes_per_iteration, state_dim=STATE_DIMS[config.mode])
+            learner = GradersLearner(rollout_batch=config.episodes_per_iteration,
+                                     state_dim=STATE_DIMS[config.mode])
         run = train(learner, squared_error, states, actions, train_config, progress=False)
         if done == config.iterations:
             break
