@@ -28,7 +28,7 @@ import torch
 
 from benchmarks.results import machine_line, reference_blanks, write_section
 from flappy import BalancingExpert, Expert, evaluate, recipes
-from flappy.dagger import first_steps, run_dagger
+from flappy.dagger import as_many_pairs, first_steps, run_dagger
 from flappy.demos import collect_demos
 from flappy.progress import silenced
 from flappy.training import train
@@ -111,17 +111,18 @@ def tilt_setting(p1, p3, seeds) -> dict:
     demos = recipes.dagger_demos("tilt", progress=False)
     expert = BalancingExpert(0)
     expert_mean = evaluate(expert, "tilt", n_episodes=50, seed=0, progress=False).mean
+    learner = recipes.dagger_learner(p1.BCPolicy, "tilt")
     runs, as_many, many, seconds = [], [], [], []
     with silenced():
         for seed in seeds:
-            config = replace(config0, seed=seed, train=replace(config0.train, seed=seed))
+            config = config0.with_seed(seed)
             start = time.perf_counter()
-            _, history = run_dagger(p3.dagger_iteration, recipes.dagger_learner(p1.BCPolicy, "tilt"), p1.bc_loss,
+            _, history = run_dagger(p3.dagger_iteration, learner, p1.bc_loss,
                                     *recipes.start_of_dagger(False, "tilt"), expert, config, progress=False)
             seconds.append(time.perf_counter() - start)
             runs.append([(h.labels, h.result.mean) for h in history])
-            as_many.append([runs[-1][0][1]] + [bc_on(p1, *first_steps(demos, h.labels), config.train, seed, "tilt")
-                                                for h in history[1:]])
+            bc = as_many_pairs(history, demos, learner, p1.bc_loss, config, progress=False)
+            as_many.append([bc[h.labels].mean for h in history])
             many.append(bc_on(p1, *first_steps(demos, BC_MANY), config.train, seed, "tilt"))
             print(seed, runs[-1], as_many[-1], many[-1], flush=True)
     labels = [statistics.median(r[i][0] for r in runs) for i in range(len(runs[0]))]

@@ -123,71 +123,63 @@ def variant_means(names, config, seeds, setting: str = "hard") -> dict:
     return rows
 
 
+def dagger_marks_section(title: str, seeds, described: str, rows: dict, lines) -> None:
+    """Write the RESULTS section ``title`` of a DAgger pass mark: ``described`` says what ran, ``lines`` are
+    ``(label, key of rows, mark)`` of its table."""
+    body = "\n".join([
+        machine_line(),
+        "",
+        f"Command: `make bench-marks` (`python -m benchmarks.bench_pass_marks --seeds {' '.join(map(str, seeds))}`). "
+        + described,
+        "",
+        "| dagger_iteration of | " + " | ".join(f"training seed {s}" for s in seeds) + " | median | pass mark |",
+        "|---|" + "---|" * (len(seeds) + 2),
+        *(mark_row(label, rows[key], mark) for label, key, mark in lines),
+    ])
+    write_section(title, body)
+    print(body)
+
+
 def tilt_marks(seeds) -> None:
     """The grader's DAgger in the tilt setting with the reference and the entries that must fail, per seed."""
     config = recipes.TILT_DAGGER
     rows = variant_means(("reference", "labels_from_the_expert_path", "plain_bc", "labels_without_the_states",
                           "labels_from_the_learner", "beta_never_decays"), config, seeds, "tilt")
-
-    def line(label, key, mark):
-        return mark_row(label, rows[key], mark)
-
-    body = "\n".join([
-        machine_line(),
-        "",
-        f"Command: `make bench-marks` (`python -m benchmarks.bench_pass_marks --seeds {' '.join(map(str, seeds))}`). "
+    dagger_marks_section("Pass marks, Problem 3 (tilt)", seeds, (
         f"The grader's DAgger in the tilt setting (its own learner reading 6 numbers, {config.iterations} iterations of "
         f"{config.episodes_per_iteration} episodes, beta {config.beta0} decaying by {config.beta_decay}, "
         f"{config.train.steps} training steps, from the balancing expert's first {recipes.DAGGER_START_PAIRS} pairs) "
         f"with each notebook's dagger_iteration; the last learner's mean episode length over the 50 grading courses "
-        f"(evaluation seed {thresholds.EVAL_SEED}); 0 where the student's code raised.",
-        "",
-        "| dagger_iteration of | " + " | ".join(f"training seed {s}" for s in seeds) + " | median | pass mark |",
-        "|---|" + "---|" * (len(seeds) + 2),
-        line("the reference", "reference", f"test_dagger_tilt: ≥ {thresholds.DAGGER_TILT_MIN_MEAN:g}"),
-        line("labels_from_the_expert_path (flies the expert, not the learner)", "labels_from_the_expert_path",
-             "must fail"),
-        line("plain_bc (never asks the expert)", "plain_bc", "must fail"),
-        line("labels_without_the_states (the hard course's call alone)", "labels_without_the_states", "must fail"),
-        line("labels_from_the_learner (the learner's own chunks)", "labels_from_the_learner", "must fail"),
-        line("beta_never_decays (the expert keeps half of the queries)", "beta_never_decays",
-             "either: Task 3 grades it"),
-        line(f"none: the start, {recipes.DAGGER_START_PAIRS} pairs, no iteration", "start", "must fail"),
+        f"(evaluation seed {thresholds.EVAL_SEED}); 0 where the student's code raised."), rows, [
+        ("the reference", "reference", f"test_dagger_tilt: ≥ {thresholds.DAGGER_TILT_MIN_MEAN:g}"),
+        ("labels_from_the_expert_path (flies the expert, not the learner)", "labels_from_the_expert_path",
+         "must fail"),
+        ("plain_bc (never asks the expert)", "plain_bc", "must fail"),
+        ("labels_without_the_states (the hard course's call alone)", "labels_without_the_states", "must fail"),
+        ("labels_from_the_learner (the learner's own chunks)", "labels_from_the_learner", "must fail"),
+        ("beta_never_decays (the expert keeps half of the queries)", "beta_never_decays", "either: Task 3 grades it"),
+        (f"none: the start, {recipes.DAGGER_START_PAIRS} pairs, no iteration", "start", "must fail"),
     ])
-    write_section("Pass marks, Problem 3 (tilt)", body)
-    print(body)
 
 
 def dagger_marks(seeds) -> None:
     """The grader's DAgger with the reference and with the labelling bugs, per training seed."""
-    rows = variant_means(("reference", "labels_from_the_learner", "random_expert_labels", "only_the_last_iteration"),
-                         recipes.DAGGER, seeds)
-
-    def line(label, key, mark):
-        return mark_row(label, rows[key], mark)
-
     config = recipes.DAGGER
-    body = "\n".join([
-        machine_line(),
-        "",
-        f"Command: `make bench-marks` (`python -m benchmarks.bench_pass_marks --seeds {' '.join(map(str, seeds))}`). "
+    rows = variant_means(("reference", "labels_from_the_learner", "random_expert_labels", "only_the_last_iteration"),
+                         config, seeds)
+    dagger_marks_section("Pass marks, Problem 3", seeds, (
         f"The grader's DAgger (its own learner, {config.iterations} iterations of {config.episodes_per_iteration} "
         f"episodes, beta {config.beta0} decaying by {config.beta_decay}, {config.train.steps} training steps, from the "
         f"upper-gap expert's first {recipes.DAGGER_START_PAIRS} pairs) with each notebook's dagger_iteration; the "
-        f"last learner's mean episode length over the 50 grading courses (evaluation seed {thresholds.EVAL_SEED}).",
-        "",
-        "| dagger_iteration of | " + " | ".join(f"training seed {s}" for s in seeds) + " | median | pass mark |",
-        "|---|" + "---|" * (len(seeds) + 2),
-        line("the reference", "reference", f"test_dagger_hard: ≥ {thresholds.DAGGER_HARD_MIN_MEAN:g}"),
-        line("labels_from_the_learner (the learner's own chunks)", "labels_from_the_learner", "must fail"),
-        line("random_expert_labels (a random-gap labeller)", "random_expert_labels", "must fail"),
-        line("only_the_last_iteration (no aggregation; 0 where the check refused its data, fewer pairs than it was "
-             "given)", "only_the_last_iteration", "either: Task 2 grades it"),
-        line(f"none: the start, {recipes.DAGGER_START_PAIRS} pairs, no iteration", "start", "must fail"),
+        f"last learner's mean episode length over the 50 grading courses (evaluation seed {thresholds.EVAL_SEED})."),
+        rows, [
+        ("the reference", "reference", f"test_dagger_hard: ≥ {thresholds.DAGGER_HARD_MIN_MEAN:g}"),
+        ("labels_from_the_learner (the learner's own chunks)", "labels_from_the_learner", "must fail"),
+        ("random_expert_labels (a random-gap labeller)", "random_expert_labels", "must fail"),
+        ("only_the_last_iteration (no aggregation; 0 where the check refused its data, fewer pairs than it was "
+         "given)", "only_the_last_iteration", "either: Task 2 grades it"),
+        (f"none: the start, {recipes.DAGGER_START_PAIRS} pairs, no iteration", "start", "must fail"),
     ])
-    write_section("Pass marks, Problem 3", body)
-    print(body)
-
 
 if __name__ == "__main__":
     main()

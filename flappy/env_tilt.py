@@ -52,7 +52,8 @@ TILT_COLUMNS = (4, 5)  # where the tilt and its rate sit in the observation
 def tilt_from_states(states) -> tuple[np.ndarray, np.ndarray]:
     """The tilt and tilt rate (radians, rad/s) that observations ``(B, 6)`` hold: two arrays ``(B,)``."""
     states = np.asarray(states, dtype=np.float64)
-    return (states[:, 4] - 0.5) * 2.0 * TILT_LIMIT, (states[:, 5] - 0.5) * 2.0 * TILT_RATE_SCALE
+    tilt, rate = (states[:, column] for column in TILT_COLUMNS)
+    return (tilt - 0.5) * 2.0 * TILT_LIMIT, (rate - 0.5) * 2.0 * TILT_RATE_SCALE
 
 
 def tilt_acceleration(tilt, torque_action):

@@ -1,6 +1,7 @@
 """P3 end to end: DAgger with the student's dagger_iteration (their labels, their aggregation) flies hard.
 
-``dagger_with`` is the loop of both of P3's end-to-end tasks (this one, and checks/dagger_tilt.py).
+``dagger_with`` is the loop of both of P3's end-to-end tasks (this one, and checks/dagger_tilt.py), and
+``graded_dagger`` their check.
 
 The loop is the grader's: it trains a fresh learner of its own (checks/dagger_reference.py) on the
 data so far, hands it to the student's dagger_iteration in the worker, whose rollouts
@@ -61,19 +62,27 @@ def dagger_with(defs, config, seed: int):
     return evaluate(learner, config.mode, n_episodes=50, seed=EVAL_SEED, progress=False, record_paths=True), run
 
 
-@pytest.mark.points(4)
-def check_dagger_flies_the_hard_course(defs, pytestconfig, record_property):
+def graded_dagger(defs, pytestconfig, record_property, task: str, config, pass_mark: float, what: str,
+                  policy: str, expert, where: str) -> None:
+    """One of P3's end-to-end checks: the grader's loop with ``config``, its flight recorded and held to
+    ``pass_mark``; ``what`` names the learner in the messages, ``where`` the setting it flew."""
     from autograder.grading.measurements import describe_episodes, flight_figure
     from autograder.grading.training_cache import episodes_once
+
+    result, losses = episodes_once(pytestconfig.getoption("--notebook"), task, config, TRAIN_SEED,
+                                   lambda: dagger_with(defs, config, TRAIN_SEED))
+    record_property("measured", describe_episodes(result, what))
+    record_property("figure", flight_figure(result, pass_mark, policy, expert))
+    assert result.mean >= pass_mark, (
+        f"{what} flew {result.summary()} {where}; it should reach {pass_mark:g} "
+        f"(final training loss {sum(losses[-50:]) / 50:.5f})")
+
+
+@pytest.mark.points(4)
+def check_dagger_flies_the_hard_course(defs, pytestconfig, record_property):
     from flappy import Expert
     from flappy.recipes import DAGGER, DAGGER_RULE
 
-    result, losses = episodes_once(pytestconfig.getoption("--notebook"), "dagger_hard", DAGGER, TRAIN_SEED,
-                                   lambda: dagger_with(defs, DAGGER, TRAIN_SEED))
-    what = "DAgger's last learner, trained on the data of your dagger_iteration,"
-    record_property("measured", describe_episodes(result, what))
-    record_property("figure", flight_figure(result, DAGGER_HARD_MIN_MEAN, "DAgger's last learner",
-                                            Expert(rule=DAGGER_RULE)))
-    assert result.mean >= DAGGER_HARD_MIN_MEAN, (
-        f"{what} flew {result.summary()} on the hard course; it should reach {DAGGER_HARD_MIN_MEAN:g} "
-        f"(final training loss {sum(losses[-50:]) / 50:.5f})")
+    graded_dagger(defs, pytestconfig, record_property, "dagger_hard", DAGGER, DAGGER_HARD_MIN_MEAN,
+                  "DAgger's last learner, trained on the data of your dagger_iteration,", "DAgger's last learner",
+                  Expert(rule=DAGGER_RULE), "on the hard course")

@@ -8,23 +8,15 @@ states (the student's labelling, aggregation and rollouts) pass.
 
 import pytest
 
-from autograder.course.thresholds import DAGGER_TILT_MIN_MEAN, TRAIN_SEED
-from autograder.grading.checks.dagger_hard import dagger_with
+from autograder.course.thresholds import DAGGER_TILT_MIN_MEAN
+from autograder.grading.checks.dagger_hard import graded_dagger
 
 
 @pytest.mark.points(4)
 def check_dagger_keeps_the_tilting_bird_level(defs, pytestconfig, record_property):
-    from autograder.grading.measurements import describe_episodes, flight_figure
-    from autograder.grading.training_cache import episodes_once
     from flappy import BalancingExpert
     from flappy.recipes import TILT_DAGGER
 
-    result, losses = episodes_once(pytestconfig.getoption("--notebook"), "dagger_tilt", TILT_DAGGER, TRAIN_SEED,
-                                   lambda: dagger_with(defs, TILT_DAGGER, TRAIN_SEED))
-    what = "DAgger's last learner in the tilt setting, trained on the data of your dagger_iteration,"
-    record_property("measured", describe_episodes(result, what))
-    record_property("figure", flight_figure(result, DAGGER_TILT_MIN_MEAN, "DAgger's last learner (tilt)",
-                                            BalancingExpert(0)))
-    assert result.mean >= DAGGER_TILT_MIN_MEAN, (
-        f"{what} flew {result.summary()} with the tilting bird; it should reach {DAGGER_TILT_MIN_MEAN:g} "
-        f"(final training loss {sum(losses[-50:]) / 50:.5f})")
+    graded_dagger(defs, pytestconfig, record_property, "dagger_tilt", TILT_DAGGER, DAGGER_TILT_MIN_MEAN,
+                  "DAgger's last learner in the tilt setting, trained on the data of your dagger_iteration,",
+                  "DAgger's last learner (tilt)", BalancingExpert(0), "with the tilting bird")
