@@ -26,7 +26,7 @@ def shared_tmp(tmp_path_factory):
 FIRST_QUEUE = [
     "test_catalogue_end_to_end[off_by_one_loop]",
     "test_a_class_round_trip_in_parallel_into_postgres",
-    "test_p1_with_the_answers_runs_all_with_every_check_passing_and_validate_passes_the_code",
+    "test_p1_with_the_answers_runs_all_with_every_check_passing",
     "test_every_broken_hand_in_gets_its_points_through_nbgrader_and_its_feedback_says_what_was_repaired",
     "test_rerun_all_runs_every_cell_and_grades_the_same",
     "test_a_hanging_cell_and_a_dead_kernel_cost_only_their_own_cells",

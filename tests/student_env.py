@@ -90,8 +90,11 @@ def student_environment(folder: Path) -> StudentEnvironment:
         env = student_shell(folder / "install")
         base_python = getattr(sys, "_base_executable", sys.executable)
         subprocess.run([base_python, "-m", "venv", ".venv"], cwd=home, env=env, check=True)
-        done = subprocess.run([str(home / ".venv" / "bin" / "python"), "-m", "pip", "install", "-q", "-r",
-                               "requirements.txt"], cwd=home, env=env, capture_output=True, text=True)
+        # --no-compile: half of pip's time here is writing bytecode for every module of every package (all
+        # of torch's); the tests import a few of them, whose bytecode Python writes on first import. What is
+        # installed is the same (make bench-bundle times the students' own command).
+        done = subprocess.run([str(home / ".venv" / "bin" / "python"), "-m", "pip", "install", "-q", "--no-compile",
+                               "-r", "requirements.txt"], cwd=home, env=env, capture_output=True, text=True)
         if done.returncode != 0:
             message = "installing the bundle failed:\n" + done.stdout[-2000:] + done.stderr[-3000:]
             (folder / FAILED).write_text(message)

@@ -401,7 +401,7 @@ def test_the_untouched_release_runs_all_to_the_end_and_validate_lists_every_task
 FLIES = {P1: "BC flies the easy course.", P2: "Flow matching flies the hard course."}
 
 
-def _answered_runs_all_and_validate_passes_the_code(lab, name):
+def _answered_runs_all_and_validate_passes_the_code(lab, name, validate=True):
     left = (LESSON_DEMOS[0],) if name == P1 else ()
     _demonstrations(lab, LESSON_DEMOS, left)
     fill_reference_answers(lab.root / name, written=False)
@@ -427,6 +427,8 @@ def _answered_runs_all_and_validate_passes_the_code(lab, name):
         assert (_student_cache(lab) / cache_path(*LESSON_DEMOS[0]).name).is_file(), (
             "demonstrations go to the student's cache")
 
+    if not validate:
+        return
     with _timed(f"{name} with the answers: Validate"):
         message, cut = lab.validate()
     assert not cut, f"Validate shows lines cut off at its box's edge: {cut}"
@@ -436,6 +438,15 @@ def _answered_runs_all_and_validate_passes_the_code(lab, name):
     assert "a code task that Validate does not list has passed its public checks" in " ".join(message.split())
 
 
+def test_p1_with_the_answers_runs_all_with_every_check_passing(lab):
+    _answered_runs_all_and_validate_passes_the_code(lab, P1, validate=False)
+
+
+# Validate runs the whole lesson again (its trainings too: as long as the Run All before it). make test has the
+# rest of what it shows: the Validate dialog of the release in this browser (above), and what Validate lists for
+# a notebook whose checks all passed, read from the answer key's outputs (tests/test_notebooks.py); its own run
+# of the answered lesson in the student's environment is make test-catalogue's, as P2's is.
+@pytest.mark.catalogue
 def test_p1_with_the_answers_runs_all_with_every_check_passing_and_validate_passes_the_code(lab):
     _answered_runs_all_and_validate_passes_the_code(lab, P1)
 

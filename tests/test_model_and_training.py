@@ -152,15 +152,19 @@ def test_the_preconditioned_velocity_is_the_best_one_for_gaussian_chunks():
 
 def test_the_preconditioned_flow_carries_noise_to_the_chunks_spread():
     # Integrating that velocity from noise ends on N(m, s^2): the straight flow of a Gaussian is exact.
+    # Heun's steps (second order) rather than Euler's: Euler's own error in the spread shrinks only as 1/steps
+    # (-0.005 at 100 steps), so it would take hundreds of steps to tell the flow's error from the integrator's.
     torch.manual_seed(1)
     m, s = 0.5, 0.14
     net = _without_learnt_part(TemporalNoisePredictor(chunk_mean=m, chunk_std=s, down_dims=(8, 16, 32)))
-    x, state, steps = torch.randn(4000, 20), torch.rand(4000, 4), 200
+    x, state, steps = torch.randn(1000, 20), torch.rand(1000, 4), 25
     with torch.no_grad():
         for i in range(steps):
-            x = x + net(x, state, i / steps) / steps
-    assert abs(float(x.mean()) - m) < 0.01
-    assert abs(float(x.std()) - s) < 0.01
+            ahead = net(x, state, i / steps)
+            behind = net(x + ahead / steps, state, (i + 1) / steps)
+            x = x + (ahead + behind) / (2 * steps)
+    assert abs(float(x.mean()) - m) < 0.005
+    assert abs(float(x.std()) - s) < 0.005
 
 
 def test_the_chunk_statistics_the_network_assumes_are_the_experts():
