@@ -97,15 +97,7 @@ class Expert:
         """Target heights the expert wants at bird positions ``xs`` (k,) -> (k,)."""
         plan = self._plan_for(layout)
         j = np.minimum(np.searchsorted(plan.edges, xs), len(plan.edges) - 1)
-        f = np.clip((xs - plan.start[j]) / (plan.end[j] - plan.start[j]), 0.0, 1.0)
-        # At a double pipe the target jumps part of the way at the commitment, then
-        # eases into the gap: the bird leaves at full thrust, so a few steps later its
-        # height shows the choice. Toward a single pipe it glides smoothly, because
-        # inside a pipe the state does not say how soon the bird will leave it.
-        committed = np.where(f > 0.0, COMMIT_JUMP + (1.0 - COMMIT_JUMP) * f * (2.0 - f), 0.0)
-        gliding = f * f * (3.0 - 2.0 * f)
-        eased = np.where(plan.double[j], committed, gliding)
-        return plan.previous[j] + eased * (plan.target[j] - plan.previous[j])
+        return _heights(xs, plan.start[j], plan.end[j], plan.double[j], plan.previous[j], plan.target[j])
 
     def plan(self, env: FlappyEnv) -> np.ndarray:
         """The next ``ACTION_CHUNK`` target heights for ``env``, shape (20,) float32."""
@@ -129,5 +121,36 @@ class Expert:
         return self.reference(layout, xs.ravel()).reshape(xs.shape).astype(np.float32)
 
     def plan_batch(self, envs) -> np.ndarray:
-        """Chunks for several environments, shape (B, 20) float32."""
-        return np.stack([self.plan(env) for env in envs]) if envs else np.zeros((0, ACTION_CHUNK), np.float32)
+        """Chunks for several environments, shape (B, 20) float32: row ``b`` is ``plan(envs[b])``, bit for bit."""
+        if not envs:
+            return np.zeros((0, ACTION_CHUNK), np.float32)
+        envs = [env.unwrapped for env in envs]
+        if any(env.layout is None for env in envs):
+            raise RuntimeError("the expert plans for a running episode: call env.reset() first")
+        plans = [self._plan_for(env.layout) for env in envs]
+        if len({len(plan.edges) for plan in plans}) != 1:
+            return np.stack([self.plan(env) for env in envs])
+        # One array operation for all the episodes instead of one call each: demonstrations plan every step
+        # of every episode. The same elementwise arithmetic as ``reference``, so the same float64 values.
+        xs = np.array([env.bird_position[0] for env in envs])[:, None] + self._offsets  # (B, 20)
+        edges = np.stack([plan.edges for plan in plans])  # (B, N_PIPES)
+        # searchsorted(edges, x) on sorted edges: how many edges lie below x.
+        j = np.minimum((edges[:, None, :] < xs[:, :, None]).sum(axis=2), edges.shape[1] - 1)  # (B, 20)
+
+        def at(field: str) -> np.ndarray:
+            return np.take_along_axis(np.stack([getattr(plan, field) for plan in plans]), j, axis=1)
+
+        return _heights(xs, at("start"), at("end"), at("double"), at("previous"), at("target")).astype(np.float32)
+
+
+def _heights(xs, start, end, double, previous, target) -> np.ndarray:
+    """The reference height at positions ``xs`` whose pipe's ramp is ``start``...``target`` (arrays of xs's shape)."""
+    f = np.clip((xs - start) / (end - start), 0.0, 1.0)
+    # At a double pipe the target jumps part of the way at the commitment, then
+    # eases into the gap: the bird leaves at full thrust, so a few steps later its
+    # height shows the choice. Toward a single pipe it glides smoothly, because
+    # inside a pipe the state does not say how soon the bird will leave it.
+    committed = np.where(f > 0.0, COMMIT_JUMP + (1.0 - COMMIT_JUMP) * f * (2.0 - f), 0.0)
+    gliding = f * f * (3.0 - 2.0 * f)
+    eased = np.where(double, committed, gliding)
+    return previous + eased * (target - previous)

@@ -149,3 +149,25 @@ def test_help_on_the_environment_shows_its_spaces_and_its_versions():
     doc = FlappyEnv.__doc__
     assert "Box(0, 1, (4,), float32)" in doc and "Box(0, 1, (1,), float32)" in doc
     assert f"v{ENV_VERSION}:" in doc and "v1:" in doc
+
+
+@pytest.mark.parametrize("rule", ["random", "upper"])
+def test_the_experts_batch_plans_each_episode_as_it_plans_it_alone_bit_for_bit(rule):
+    # plan_batch computes every episode's chunk in one array operation (demonstrations plan every step of
+    # every episode); it must give exactly the chunks of plan, at any point of any course.
+    expert = Expert(3, rule)
+    envs = [make_env(mode) for mode in ("hard", "easy", "hard", "hard")]
+    for seed, env in enumerate(envs):
+        env.reset(seed=seed)
+    for step in range(2 * MAX_STEPS):  # to the end of every course, past its last pipe
+        for offset, env in enumerate(envs):
+            if not env.unwrapped.done and (step + offset) % 3:  # the birds at different points of their courses
+                env.unwrapped.advance(float(expert.plan(env)[0]))
+        live = [env for env in envs if not env.unwrapped.done]
+        if not live:
+            break
+        assert np.array_equal(expert.plan_batch(live), np.stack([expert.plan(env) for env in live]))
+    assert all(env.unwrapped.steps == MAX_STEPS for env in envs), "the expert flies every course to its end"
+    assert expert.plan_batch([]).shape == (0, ACTION_CHUNK)
+    with pytest.raises(RuntimeError, match="call env.reset"):
+        expert.plan_batch([make_env("hard")])
