@@ -98,7 +98,8 @@ test-slow: $(STAMP) system-deps
 	$(RUN) $(PYTEST) -m "slow and not catalogue" --dist worksteal -v --durations=12
 
 # The catalogue entries make test leaves out (P2's nine that train their own policy, 35 to 50 s each on 2 cores
-# at a 43 ms training step, two at a time; P3's, about a minute each) end to end:
+# at a 43 ms training step, two at a time; P3's, about a minute each) end to end, and the answered P1's Validate and
+# P2 in the browser (each runs its lesson twice):
 # after changing a check, a pass mark or the training the grader runs.
 test-catalogue: $(STAMP) system-deps
 	$(RUN) $(PYTEST) -m catalogue -q --durations=12
