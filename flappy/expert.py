@@ -35,6 +35,7 @@ RAMP_END_DISTANCE = 0.12
 COMMIT_JUMP = 0.5  # fraction of the way to the gap the target moves at once
 SINGLE_START_MARGIN = 0.05  # a glide toward a single pipe starts this far past the previous pipe
 RULES = ("random", "upper", "lower")
+FEW_EPISODES = 6  # below this many episodes plan_batch plans each alone (measured: 1 to 2 episodes 2-4x faster)
 
 
 @dataclass(frozen=True)
@@ -128,7 +129,8 @@ class Expert:
         if any(env.layout is None for env in envs):
             raise RuntimeError("the expert plans for a running episode: call env.reset() first")
         plans = [self._plan_for(env.layout) for env in envs]
-        if len({len(plan.edges) for plan in plans}) != 1:
+        # A few episodes (DAgger's mixed rollouts) plan faster one by one than through the stacking below.
+        if len(envs) < FEW_EPISODES or len({len(plan.edges) for plan in plans}) != 1:
             return np.stack([self.plan(env) for env in envs])
         # One array operation for all the episodes instead of one call each: demonstrations plan every step
         # of every episode. The same elementwise arithmetic as ``reference``, so the same float64 values.
