@@ -156,7 +156,10 @@ def test_the_experts_batch_plans_each_episode_as_it_plans_it_alone_bit_for_bit(r
     # plan_batch computes every episode's chunk in one array operation (demonstrations plan every step of
     # every episode); it must give exactly the chunks of plan, at any point of any course.
     expert = Expert(3, rule)
-    envs = [make_env(mode) for mode in ("hard", "easy", "hard", "hard")]
+    from flappy.expert import FEW_EPISODES
+
+    envs = [make_env(mode) for mode in ("hard", "easy", "hard", "hard") * 2]
+    assert len(envs) >= FEW_EPISODES, "the batch takes the path of many episodes, then, as they end, of a few"
     for seed, env in enumerate(envs):
         env.reset(seed=seed)
     for step in range(2 * MAX_STEPS):  # to the end of every course, past its last pipe
