@@ -429,7 +429,26 @@ def test_sandbox_dies_with_its_parent(tmp_path):
     assert crashed.returncode == -9 and crashed.stdout == b"started\n", crashed.stderr
     # The sandbox's wall limit is 2 s; the wait only bounds a hang. A busy machine (make test's two workers, each
     # training) once took longer than 30 s to reap a bwrap whose parent died during its setup, so it is long.
-    assert wait_until_gone(marker, seconds=180) == {}
+    left = wait_until_gone(marker, seconds=180)
+    assert left == {}, _states(left)
+
+
+def _states(pids) -> str:
+    """Each process's state, parent, kernel wait channel and children: what a leftover sandbox was doing."""
+    lines = []
+    for pid in pids:
+        try:
+            status = {k: v.strip() for k, _, v in (line.partition(":") for line in
+                                                   Path(f"/proc/{pid}/status").read_text().splitlines())}
+            wchan = Path(f"/proc/{pid}/wchan").read_text()
+            children = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+        except OSError as error:
+            lines.append(f"{pid}: {error}")
+            continue
+        lines.append(f"{pid} ({status.get('Name')}): state {status.get('State')}, parent {status.get('PPid')}, "
+                     f"waiting in {wchan or '-'}, children {children}")
+        lines.append(_states([int(c) for c in children]))
+    return "\n".join(line for line in lines if line)
 
 
 def test_unavailable_sandbox_names_the_fix(monkeypatch):
