@@ -125,12 +125,14 @@ class Expert:
         """Chunks for several environments, shape (B, 20) float32: row ``b`` is ``plan(envs[b])``, bit for bit."""
         if not envs:
             return np.zeros((0, ACTION_CHUNK), np.float32)
+        # A few episodes (DAgger's mixed rollouts) plan faster one by one than through the stacking below.
+        if len(envs) < FEW_EPISODES:
+            return np.stack([self.plan(env) for env in envs])
         envs = [env.unwrapped for env in envs]
         if any(env.layout is None for env in envs):
             raise RuntimeError("the expert plans for a running episode: call env.reset() first")
         plans = [self._plan_for(env.layout) for env in envs]
-        # A few episodes (DAgger's mixed rollouts) plan faster one by one than through the stacking below.
-        if len(envs) < FEW_EPISODES or len({len(plan.edges) for plan in plans}) != 1:
+        if len({len(plan.edges) for plan in plans}) != 1:
             return np.stack([self.plan(env) for env in envs])
         # One array operation for all the episodes instead of one call each: demonstrations plan every step
         # of every episode. The same elementwise arithmetic as ``reference``, so the same float64 values.

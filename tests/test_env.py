@@ -7,6 +7,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from flappy import ACTION_CHUNK, ENV_VERSION, EXECUTE_STEPS, MAX_STEPS, Expert, FlappyEnv, make_env
+from flappy.expert import FEW_EPISODES
 from flappy.layout import DIVIDER_HALF_HEIGHT, generate_layout
 
 
@@ -156,8 +157,6 @@ def test_the_experts_batch_plans_each_episode_as_it_plans_it_alone_bit_for_bit(r
     # plan_batch computes every episode's chunk in one array operation (demonstrations plan every step of
     # every episode); it must give exactly the chunks of plan, at any point of any course.
     expert = Expert(3, rule)
-    from flappy.expert import FEW_EPISODES
-
     envs = [make_env(mode) for mode in ("hard", "easy", "hard", "hard") * 2]
     assert len(envs) >= FEW_EPISODES, "the batch takes the path of many episodes, then, as they end, of a few"
     for seed, env in enumerate(envs):

@@ -427,8 +427,9 @@ def test_sandbox_dies_with_its_parent(tmp_path):
     """
     crashed = subprocess.run([sys.executable, "-c", textwrap.dedent(grader)], cwd=REPO, capture_output=True, timeout=60)
     assert crashed.returncode == -9 and crashed.stdout == b"started\n", crashed.stderr
-    # The sandbox's wall limit is 2 s; the wait only bounds a hang. A busy machine (make test's two workers, each
-    # training) once took longer than 30 s to reap a bwrap whose parent died during its setup, so it is long.
+    # The sandbox's wall limit is 2 s; the wait only bounds a hang. On a busy machine a bwrap whose parent died
+    # during its setup has outlived 30 s, and, rarely, 180 s (orphaned, in its monitor's poll, a child alive): a
+    # known defect, not a slow machine. The message then says where each leftover waits.
     left = wait_until_gone(marker, seconds=180)
     assert left == {}, _states(left)
 
