@@ -6,6 +6,7 @@ Time limits are generous and the assertions are on what happened, not on how lon
 """
 
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -59,8 +60,16 @@ def host_processes_with(marker):
 
 
 def pythons_with(marker):
-    """Those of them that are the sandboxed Python, not the bwrap wrappers around it."""
-    return [pid for pid, program in host_processes_with(marker).items() if program == os.path.basename(sys.executable)]
+    """Those of them that are the sandboxed Python, not the launcher and the bwrap wrappers around it."""
+    return [pid for pid, program in host_processes_with(marker).items()
+            if program == os.path.basename(sys.executable) and not _is_launcher(pid)]
+
+
+def _is_launcher(pid) -> bool:
+    try:
+        return sandbox._LAUNCHER.encode() in Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+    except OSError:
+        return False
 
 
 def on_the_way(folder, scratch):
@@ -406,8 +415,8 @@ def test_bidirectional_pipe_round_trip(scratch):
 def test_sandbox_dies_with_its_parent(tmp_path):
     """A grader that crashes leaves no sandbox behind, even one started from a thread that is gone.
 
-    It dies with the grader (bwrap's --die-with-parent), or, when the grader died while bwrap
-    was still setting up, at its wall limit (the `timeout` inside)."""
+    It dies with the grader: the launcher above bwrap ends the whole sandbox when its caller dies, even
+    while bwrap is still setting up (before its own --die-with-parent is armed)."""
     marker = f"orphan-{uuid.uuid4().hex}"
     (tmp_path / "scratch").mkdir()
     grader = f"""
@@ -427,11 +436,74 @@ def test_sandbox_dies_with_its_parent(tmp_path):
     """
     crashed = subprocess.run([sys.executable, "-c", textwrap.dedent(grader)], cwd=REPO, capture_output=True, timeout=60)
     assert crashed.returncode == -9 and crashed.stdout == b"started\n", crashed.stderr
-    # The sandbox's wall limit is 2 s; the wait only bounds a hang. On a busy machine a bwrap whose parent died
-    # during its setup has outlived 30 s, and, rarely, 180 s (orphaned, in its monitor's poll, a child alive): a
-    # known defect, not a slow machine. The message then says where each leftover waits.
-    left = wait_until_gone(marker, seconds=180)
+    # The wait only bounds a hang; the message says where each leftover waits.
+    left = wait_until_gone(marker, seconds=60)
     assert left == {}, _states(left)
+
+
+def _launcher_with(program: Path, scratch: Path, *args: str) -> list[str]:
+    """The sandbox's command line with bwrap's place taken by ``program``, which gets ``--seccomp FD`` and ``args``."""
+    command = sandbox._command([sys.executable, "-c", "pass"], scratch, [], QUICK)
+    launcher = command.index(sandbox._LAUNCHER)
+    assert command[launcher + 1] == str(os.getpid())  # the caller it watches
+    return command[:launcher + 3] + [str(program), *args]
+
+
+def _program(scratch: Path, code: str) -> Path:
+    program = scratch / "program"
+    program.write_text(f"#!{sys.executable}\n" + textwrap.dedent(code))
+    program.chmod(0o755)
+    return program
+
+
+def test_the_launcher_ends_as_bwrap_ends_and_holds_no_end_of_its_pipes(scratch):
+    ends = _program(scratch, """
+        import os, signal, sys, time
+        assert sys.argv[1] == "--seccomp" and os.read(int(sys.argv[2]), 1)  # the filter, on its descriptor
+        if sys.argv[3] == "signal":
+            os.kill(os.getpid(), signal.SIGUSR1)
+        os.close(1)  # its reader sees the end of the output now, while this program still runs
+        time.sleep(float(sys.argv[4]))
+        sys.exit(int(sys.argv[3]))
+    """)
+    with subprocess.Popen(_launcher_with(ends, scratch, "3", "30"), stdout=subprocess.PIPE) as launcher:
+        assert launcher.stdout.read() == b"" and launcher.poll() is None
+        launcher.kill()
+    done = subprocess.run(_launcher_with(ends, scratch, "3", "0"), capture_output=True, timeout=60)
+    assert done.returncode == 3, done.stderr
+    assert subprocess.run(_launcher_with(ends, scratch, "signal", "0"), timeout=60).returncode == -signal.SIGUSR1
+
+
+def test_the_launcher_takes_the_whole_sandbox_along_when_the_caller_dies_and_starts_nothing_for_one_gone(scratch):
+    """bwrap's --die-with-parent is armed only after its setup, and a first child of bwrap whose parent died
+    before that waits for ever: the launcher ends every process below it when its caller dies."""
+    marker = f"launcher-{uuid.uuid4().hex}"
+    stuck = _program(scratch, """
+        import os, time
+        if os.fork() == 0:
+            time.sleep(1000)  # as bwrap's first child, waiting for a word from a parent that is gone
+        print("started", flush=True)
+        time.sleep(1000)
+    """)
+    command = _launcher_with(stuck, scratch, marker)
+    watched = command.index(str(os.getpid()))
+    caller = f"""
+        import os, signal, subprocess, sys
+        command = {command!r}
+        command[{watched}] = str(os.getpid())  # the caller is this process
+        launcher = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                                    start_new_session=True)
+        assert launcher.stdout.readline() == b"started\\n"
+        print("started", flush=True)
+        os.kill(os.getpid(), signal.SIGKILL)
+    """
+    crashed = subprocess.run([sys.executable, "-c", textwrap.dedent(caller)], capture_output=True, timeout=60)
+    assert crashed.returncode == -9 and crashed.stdout == b"started\n", crashed.stderr
+    left = wait_until_gone(marker, seconds=60)
+    assert left == {}, _states(left)
+    command[watched] = str(os.getpid() + 1)  # as if its caller had died before it could watch
+    refused = subprocess.run(command, capture_output=True, timeout=60)
+    assert refused.returncode == 125 and refused.stdout == b"" and host_processes_with(marker) == {}
 
 
 def _states(pids) -> str:

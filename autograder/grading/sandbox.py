@@ -165,10 +165,10 @@ def _command(argv, scratch: Path, read_only: Sequence[Path], limits: Limits, wri
     root = os.geteuid() == 0
     bwrap = _tool("bwrap")
     # No --new-session: Popen's start_new_session already leaves the caller's terminal
-    # behind, and this way the PID namespace's first process stays in bwrap's process
-    # group, so that kill() reaches it even before it has set up --die-with-parent.
+    # behind, and this way the PID namespace's first process stays in the launcher's process
+    # group, so that kill() reaches it even before bwrap has set up --die-with-parent.
     # Through a launcher (trusted, outside the sandbox) that hands bwrap the seccomp filter on a file descriptor.
-    cmd = [sys.executable, "-I", "-S", "-c", _WITH_SECCOMP, _seccomp_filter().hex(), bwrap, "--die-with-parent",
+    cmd = [sys.executable, "-I", "-S", "-c", _LAUNCHER, str(os.getpid()), _seccomp_filter().hex(), bwrap, "--die-with-parent",
            "--unshare-pid", "--unshare-net", "--unshare-ipc", "--unshare-uts", "--unshare-cgroup-try",
            "--hostname", "sandbox"]
     if not root:
@@ -288,15 +288,40 @@ def _seccomp_filter() -> bytes:
     return code
 
 
-# Run outside the sandbox, as the caller: the filter (hex, argv[1]) into a memory file, then exec bwrap with
-# --seccomp on it. bwrap installs it in the sandbox before the command runs, and the code cannot remove it.
-_WITH_SECCOMP = (
-    "import os, sys\n"
+# The launcher: run outside the sandbox, as the caller, and the parent of bwrap for the sandbox's lifetime. It
+# puts the filter (hex, argv[2]) into a memory file and starts bwrap with --seccomp on it; bwrap installs it in
+# the sandbox before the command runs, and the code cannot remove it. It stays, because bwrap's --die-with-parent
+# is armed only once bwrap has set up: a caller that died before that left bwrap behind, or bwrap's first child,
+# waiting for ever for a parent that had gone (docs/security.md, "The sandbox"). The launcher's own parent-death
+# signal, armed first, kills the whole process group, all of it; and a caller that died before the signal was
+# armed (the launcher's parent is no longer the pid argv[1] names) gets no sandbox. It lets go of the pipes and of
+# every descriptor it passed on, so that their ends are the sandbox's alone, and ends as bwrap ended.
+_LAUNCHER = (
+    "import ctypes, os, signal, sys\n"
+    "signal.signal(signal.SIGTERM, lambda *_: os.killpg(0, signal.SIGKILL))\n"
+    "if ctypes.CDLL(None).prctl(1, signal.SIGTERM, 0, 0, 0) != 0 or os.getppid() != int(sys.argv[1]):\n"
+    "    sys.exit(125)\n"
     "fd = os.memfd_create('seccomp', 0)\n"
-    "os.write(fd, bytes.fromhex(sys.argv[1]))\n"
+    "os.write(fd, bytes.fromhex(sys.argv[2]))\n"
     "os.lseek(fd, 0, 0)\n"
     "os.set_inheritable(fd, True)\n"
-    "os.execv(sys.argv[2], [sys.argv[2], '--seccomp', str(fd), *sys.argv[3:]])\n")
+    "bwrap = os.fork()\n"
+    "if bwrap == 0:\n"
+    "    try:\n"
+    "        os.execv(sys.argv[3], [sys.argv[3], '--seccomp', str(fd), *sys.argv[4:]])\n"
+    "    finally:\n"
+    "        os._exit(127)\n"
+    "for name in ('SIGINT', 'SIGHUP', 'SIGQUIT'):\n"
+    "    signal.signal(getattr(signal, name), signal.SIG_IGN)\n"
+    "null = os.open(os.devnull, os.O_RDWR)\n"
+    "for std in (0, 1, 2):\n"
+    "    os.dup2(null, std)\n"
+    "os.closerange(3, os.sysconf('SC_OPEN_MAX'))\n"
+    "status = os.waitpid(bwrap, 0)[1]\n"
+    "if os.WIFSIGNALED(status):\n"
+    "    signal.signal(os.WTERMSIG(status), signal.SIG_DFL)\n"
+    "    os.kill(os.getpid(), os.WTERMSIG(status))\n"
+    "sys.exit(os.waitstatus_to_exitcode(status))\n")
 
 
 def fresh_environment(scratch: Path, pythonpath: Sequence[Path], env: Mapping[str, str] | None) -> dict[str, str]:
