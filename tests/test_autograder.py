@@ -146,29 +146,6 @@ FAST_SAMPLES = {"swapped_noise_and_data", "one_tau_per_batch", "no_sigmoid", "to
 # P3's entries start three worker processes each for their quick tasks (half a minute): make test grades
 # a labelling bug and a beta bug; make test-catalogue all of them.
 P3_QUICK_IN_MAKE_TEST = {"labels_from_the_learner", "beta_never_decays"}
-
-
-def _quick_marks(submission):
-    if submission.name in FAST_SAMPLES:
-        return ()
-    if submission.notebook == "p3_dagger.ipynb" and submission.name not in P3_QUICK_IN_MAKE_TEST:
-        return (pytest.mark.slow, pytest.mark.catalogue)
-    return pytest.mark.slow
-
-
-@pytest.mark.parametrize(
-    "submission",
-    [pytest.param(s, marks=_quick_marks(s)) for s in BUGS + CORRECT_VARIANTS],
-    ids=lambda s: s.name,
-)
-def test_catalogue_on_the_quick_tasks(submission, tmp_path):
-    path = submission.write(tmp_path)
-    quick = [t for t in QUICK if TASKS[t].notebook == submission.notebook]
-    results = grade_notebook(path, quick)
-    expected = submission.expected()
-    assert {g: r.points for g, r in results.items()} == {g: expected[g] for g in quick}, submission.note
-
-
 # Entries whose graded training is a policy of their own (the others behave as the reference
 # and share its training): 35 to 50 s each on 2 cores at a 43 ms training step. `make test`
 # runs two of P2's (velocity_sign fails the hard course, sum_not_mean passes it) and two of
@@ -182,6 +159,36 @@ OWN_TRAINING_CATALOGUE_ONLY = {"rand_noise", "swapped_noise_and_data", "shared_n
                                "aggregate_with_vstack", "beta_never_decays", "labels_without_the_states", "plain_bc"}
 
 
+def _graded_whole(submission) -> bool:
+    """Its quick tasks are graded with its slow ones in make test's end-to-end test: one hand-in, one zygote,
+    as a class round grades it, instead of a second grading of the same notebook."""
+    return submission.name not in OWN_TRAINING_CATALOGUE_ONLY and (
+        submission.notebook != "p3_dagger.ipynb" or submission.name in P3_QUICK_IN_MAKE_TEST)
+
+
+def _quick_marks(submission):
+    if submission.name in FAST_SAMPLES:
+        return ()
+    if submission.notebook == "p3_dagger.ipynb" and submission.name not in P3_QUICK_IN_MAKE_TEST:
+        return (pytest.mark.slow, pytest.mark.catalogue)
+    return pytest.mark.slow
+
+
+# The quick tasks alone: of the entries not graded whole below, and a few samples for make test-fast.
+@pytest.mark.parametrize(
+    "submission",
+    [pytest.param(s, marks=_quick_marks(s)) for s in BUGS + CORRECT_VARIANTS
+     if s.name in FAST_SAMPLES or not _graded_whole(s)],
+    ids=lambda s: s.name,
+)
+def test_catalogue_on_the_quick_tasks(submission, tmp_path):
+    path = submission.write(tmp_path)
+    quick = [t for t in QUICK if TASKS[t].notebook == submission.notebook]
+    results = grade_notebook(path, quick)
+    expected = submission.expected()
+    assert {g: r.points for g, r in results.items()} == {g: expected[g] for g in quick}, submission.note
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "submission",
@@ -190,11 +197,12 @@ OWN_TRAINING_CATALOGUE_ONLY = {"rand_noise", "swapped_noise_and_data", "shared_n
     ids=lambda s: s.name,
 )
 def test_catalogue_end_to_end(submission, tmp_path):
+    """The slow tasks of the entry's notebook, and its quick ones where it is graded whole."""
     path = submission.write(tmp_path)
-    slow = [t.grade_id for t in tasks_of(submission.notebook) if t.grade_id not in QUICK]
-    results = grade_notebook(path, slow)
+    graded = [t.grade_id for t in tasks_of(submission.notebook) if _graded_whole(submission) or t.grade_id not in QUICK]
+    results = grade_notebook(path, graded)
     expected = submission.expected()
-    assert {g: r.points for g, r in results.items()} == {g: expected[g] for g in slow}, (
+    assert {g: r.points for g, r in results.items()} == {g: expected[g] for g in graded}, (
         submission.note, {g: r.messages for g, r in results.items()})
 
 
