@@ -10,7 +10,7 @@ STAMP := $(VENV)/.installed
 # its import time in each process (autograder/course/paths.py, TORCH_QUICK_IMPORT).
 RUN := PATH="$(CURDIR)/$(BIN):$$PATH" MPLBACKEND=Agg TORCH_DEVICE_BACKEND_AUTOLOAD=0
 
-.PHONY: demo system-deps sandbox-deps gradebook-deps browser-deps test test-fast test-slow test-catalogue bench bench-train bench-marks bench-dagger bench-grade bench-class bench-bundle bench-threads bench-gradescope bench-demo release solutions check-release student gradescope venv clean
+.PHONY: demo system-deps sandbox-deps gradebook-deps browser-deps test test-fast test-slow test-catalogue bench bench-train bench-marks bench-dagger bench-grade bench-class bench-bundle bench-threads bench-gradescope bench-demo bench-test-cpu release solutions check-release student gradescope venv clean
 
 venv: $(STAMP)
 
@@ -139,6 +139,10 @@ bench-demo: $(STAMP) sandbox-deps
 # run_autograder on the answer key as Gradescope runs it, on 2 CPUs and on 1 (docs/gradescope.md's settings).
 bench-gradescope: $(STAMP) sandbox-deps
 	$(RUN) $(BIN)/python -m benchmarks.bench_gradescope
+
+# Where make test's CPU time goes, by kind of process (its pytest session, sampled from /proc: as long as it).
+bench-test-cpu: $(STAMP) system-deps
+	$(RUN) $(BIN)/python -m benchmarks.bench_test_cpu
 
 clean:
 	rm -rf $(VENV) results .pytest_cache demo_class dist
