@@ -91,10 +91,10 @@ def kind(process: dict, parent: dict | None) -> str:
         return "sandbox wrappers (launcher, bwrap, timeout, prlimit)"
     if _is(argv, "worker.py"):
         if "--zygote" not in argv:
-            return "grader workers started afresh (the trainings and flights of the graded answers)"
+            return "workers started afresh (the answers' code, where no zygote serves)"
         forked = parent is not None and _is(parent["argv"], "worker.py") and \
             os.path.basename(parent["argv"][0]) not in WRAPPERS
-        return "workers forked by a zygote (the answers' quick tasks)" if forked else "zygotes (one per graded notebook)"
+        return "workers forked by a zygote (the answers' code, one per task: trainings and flights too)" if forked else "zygotes (one per graded notebook)"
     if _is(argv, "harness_forkserver"):
         if parent is not None and _is(parent["argv"], "harness_forkserver"):
             return "harnesses (the hidden checks, one per task)"
