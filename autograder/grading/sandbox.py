@@ -390,7 +390,7 @@ class SandboxProcess(subprocess.Popen):
         """SIGKILL the sandbox; its PID namespace takes every process in it along."""
         if self.returncode is None and self.poll() is None:
             try:
-                os.killpg(self.pid, signal.SIGKILL)  # bwrap leads its own process group
+                os.killpg(self.pid, signal.SIGKILL)  # the launcher leads the sandbox's process group
             except ProcessLookupError:
                 pass
 

@@ -219,7 +219,7 @@ class ForkedWorker:
         os.close(self._sandbox)  # kept open otherwise, for the harness's lifetime: one task
 
     def _kill_the_zygote(self) -> None:
-        """SIGKILL the zygote's sandbox (its first process: bwrap's --die-with-parent takes the rest)."""
+        """SIGKILL the zygote's sandbox (its launcher: bwrap's --die-with-parent takes the rest)."""
         try:
             signal.pidfd_send_signal(self._sandbox, signal.SIGKILL)
         except OSError:
