@@ -22,6 +22,7 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
+from autograder.grading.sandbox import _LAUNCHER
 from benchmarks.results import machine_line, write_section
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -87,14 +88,16 @@ def kind(process: dict, parent: dict | None) -> str:
     if not argv:
         return "the Linux kernel's own threads (of them kdamond, its memory monitor)"
     program = os.path.basename(argv[0])
-    if program in WRAPPERS or _is(argv[:5], "os.memfd_create('seccomp'"):
+    if program in WRAPPERS or _LAUNCHER in argv:
         return "sandbox wrappers (launcher, bwrap, timeout, prlimit)"
     if _is(argv, "worker.py"):
         if "--zygote" not in argv:
             return "workers started afresh (the answers' code, where no zygote serves)"
         forked = parent is not None and _is(parent["argv"], "worker.py") and \
             os.path.basename(parent["argv"][0]) not in WRAPPERS
-        return "workers forked by a zygote (the answers' code, one per task: trainings and flights too)" if forked else "zygotes (one per graded notebook)"
+        if forked:
+            return "workers forked by a zygote (the answers' code, one per task: trainings and flights too)"
+        return "zygotes (one per graded notebook)"
     if _is(argv, "harness_forkserver"):
         if parent is not None and _is(parent["argv"], "harness_forkserver"):
             return "harnesses (the hidden checks, one per task)"
@@ -146,7 +149,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     command = [sys.executable, "-m", "pytest", "-n", "2", "-m", args.markers, "--dist", "worksteal", "-q",
                "-p", "no:cacheprovider", *args.pytest_args]
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    env = {**os.environ, "OMP_NUM_THREADS": "1",
+           "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
     sampler = Sampler(args.interval)  # reads what already runs, first
     busy_before, all_before = _busy_ticks()
     started = time.monotonic()

@@ -1,5 +1,6 @@
 """make bench-test-cpu's sorting of processes: each kind of the kit's processes named as the table names it."""
 
+from autograder.grading.sandbox import _LAUNCHER
 from benchmarks.bench_test_cpu import by_kind, kind
 
 PYTHON = "/venv/bin/python"
@@ -17,11 +18,12 @@ def test_each_kind_of_process_is_named_by_what_it_is_and_by_its_parent():
     assert kind(SERVER, None) == "harness forkservers (one per grader process)"
     assert kind(dict(SERVER, ppid=14), SERVER) == "harnesses (the hidden checks, one per task)"
     assert kind({"argv": [PYTHON, "-m", "nbgrader", "autograde", "hw1"], "ppid": 1}, None) == "nbgrader autograde"
-    assert kind({"argv": [PYTHON, "-m", "flappy", "--method", "dagger"], "ppid": 1}, None).startswith("python -m flappy")
+    cli = {"argv": [PYTHON, "-m", "flappy", "--method", "dagger"], "ppid": 1}
+    assert kind(cli, None).startswith("python -m flappy")
     assert kind({"argv": [PYTHON, "-m", "autograder", "x.ipynb"], "ppid": 1}, None).startswith("python -m autograder")
     assert kind({"argv": [PYTHON, "-m", "ipykernel_launcher", "-f", "k.json"], "ppid": 1}, None) == "Jupyter kernels"
-    assert kind({"argv": [PYTHON, "-I", "-S", "-c", "import os\nfd = os.memfd_create('seccomp', 0)\n"], "ppid": 1},
-                None).startswith("sandbox wrappers")
+    launcher = {"argv": [PYTHON, "-I", "-S", "-c", _LAUNCHER, "7", "00ff", "/usr/bin/bwrap"], "ppid": 1}
+    assert kind(launcher, None).startswith("sandbox wrappers")
     assert kind(BWRAP, None).startswith("sandbox wrappers")
     assert kind({"argv": [], "ppid": 2}, None).startswith("the Linux kernel's own threads")
 

@@ -168,8 +168,8 @@ def _command(argv, scratch: Path, read_only: Sequence[Path], limits: Limits, wri
     # behind, and this way the PID namespace's first process stays in the launcher's process
     # group, so that kill() reaches it even before bwrap has set up --die-with-parent.
     # Through a launcher (trusted, outside the sandbox) that hands bwrap the seccomp filter on a file descriptor.
-    cmd = [sys.executable, "-I", "-S", "-c", _LAUNCHER, str(os.getpid()), _seccomp_filter().hex(), bwrap, "--die-with-parent",
-           "--unshare-pid", "--unshare-net", "--unshare-ipc", "--unshare-uts", "--unshare-cgroup-try",
+    cmd = [sys.executable, "-I", "-S", "-c", _LAUNCHER, str(os.getpid()), _seccomp_filter().hex(), bwrap,
+           "--die-with-parent", "--unshare-pid", "--unshare-net", "--unshare-ipc", "--unshare-uts", "--unshare-cgroup-try",
            "--hostname", "sandbox"]
     if not root:
         cmd += ["--unshare-user", "--disable-userns", "--uid", str(UID), "--gid", str(GID)]
@@ -293,7 +293,8 @@ def _seccomp_filter() -> bytes:
 # the sandbox before the command runs, and the code cannot remove it. It stays, because bwrap's --die-with-parent
 # is armed only once bwrap has set up: a caller that died before that left bwrap behind, or bwrap's first child,
 # waiting for ever for a parent that had gone (docs/security.md, "The sandbox"). The launcher's own parent-death
-# signal, armed first, kills the whole process group, all of it; and a caller that died before the signal was
+# signal (prctl option 1, PR_SET_PDEATHSIG: SIGTERM, which its handler turns into a SIGKILL of the whole process
+# group), armed first, takes all of it along; and a caller that died before the signal was
 # armed (the launcher's parent is no longer the pid argv[1] names) gets no sandbox. It lets go of the pipes and of
 # every descriptor it passed on, so that their ends are the sandbox's alone, and ends as bwrap ended.
 _LAUNCHER = (
