@@ -62,6 +62,7 @@ test: $(STAMP) system-deps
 
 # Two pytest workers, one torch thread each: the slow tests are many small trainings and
 # grader processes, which share two cores better this way than one worker with two threads.
+# make bench-test-cpu samples the same session (tests/test_bench_test_cpu.py holds the two together).
 PYTEST := OMP_NUM_THREADS=1 $(BIN)/python -m pytest -n 2
 
 # System tools beside Python: bubblewrap (the grader's sandbox) and PostgreSQL (the gradebook

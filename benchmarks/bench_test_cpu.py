@@ -141,16 +141,28 @@ def by_kind(processes: dict) -> dict[str, list]:
     return dict(totals)
 
 
+# make test's pytest session as the Makefile's `test` target runs it (its PYTEST line; tests/test_bench_test_cpu.py
+# holds the two together), reporting quietly and keeping no cache of its own.
+MAKE_TEST_OPTIONS = ("-n", "2", "--dist", "worksteal")
+MAKE_TEST_THREADS = "1"
+
+
+def pytest_command(markers: str, more: list[str]) -> tuple[list[str], dict]:
+    """The command and environment of make test's pytest session, with pytest's ``-m markers`` and ``more``."""
+    command = [sys.executable, "-m", "pytest", *MAKE_TEST_OPTIONS, "-m", markers, "-q", "-p", "no:cacheprovider",
+               *more]
+    env = {**os.environ, "OMP_NUM_THREADS": MAKE_TEST_THREADS,
+           "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    return command, env
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("-m", dest="markers", default="not catalogue", help="pytest's -m (make test's by default)")
     parser.add_argument("--interval", type=float, default=0.2, help="seconds between two readings of /proc")
     parser.add_argument("pytest_args", nargs="*", help="more of pytest's arguments, after --")
     args = parser.parse_args(argv)
-    command = [sys.executable, "-m", "pytest", "-n", "2", "-m", args.markers, "--dist", "worksteal", "-q",
-               "-p", "no:cacheprovider", *args.pytest_args]
-    env = {**os.environ, "OMP_NUM_THREADS": "1",
-           "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    command, env = pytest_command(args.markers, args.pytest_args)
     sampler = Sampler(args.interval)  # reads what already runs, first
     busy_before, all_before = _busy_ticks()
     started = time.monotonic()

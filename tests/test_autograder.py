@@ -143,7 +143,7 @@ def test_json_report_and_repeatable_grades(tmp_path):
 
 
 FAST_SAMPLES = {"swapped_noise_and_data", "one_tau_per_batch", "no_sigmoid", "torch_lerp"}
-# P3's entries start three worker processes each for their quick tasks (half a minute): make test grades
+# P3's entries start three worker processes each for their quick tasks: make test grades
 # a labelling bug and a beta bug; make test-catalogue all of them.
 P3_QUICK_IN_MAKE_TEST = {"labels_from_the_learner", "beta_never_decays"}
 # Entries whose graded training is a policy of their own (the others behave as the reference
