@@ -45,8 +45,8 @@ def ok(result):
     return result.stdout.decode()
 
 
-def host_processes_with(marker):
-    """{pid: program} of the host's processes that have ``marker`` among their arguments."""
+def _host_argvs_with(marker):
+    """{pid: argv} of the host's processes that have ``marker`` among their arguments."""
     found = {}
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit():
@@ -55,21 +55,19 @@ def host_processes_with(marker):
             except OSError:
                 continue  # it ended meanwhile
             if marker.encode() in argv:
-                found[int(entry.name)] = os.path.basename(argv[0].decode())
+                found[int(entry.name)] = [a.decode(errors="replace") for a in argv]
     return found
+
+
+def host_processes_with(marker):
+    """{pid: program} of the host's processes that have ``marker`` among their arguments."""
+    return {pid: os.path.basename(argv[0]) for pid, argv in _host_argvs_with(marker).items()}
 
 
 def pythons_with(marker):
     """Those of them that are the sandboxed Python, not the launcher and the bwrap wrappers around it."""
-    return [pid for pid, program in host_processes_with(marker).items()
-            if program == os.path.basename(sys.executable) and not _is_launcher(pid)]
-
-
-def _is_launcher(pid) -> bool:
-    try:
-        return sandbox._LAUNCHER.encode() in Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-    except OSError:
-        return False
+    return [pid for pid, argv in _host_argvs_with(marker).items()
+            if os.path.basename(argv[0]) == os.path.basename(sys.executable) and sandbox._LAUNCHER not in argv]
 
 
 def on_the_way(folder, scratch):

@@ -169,8 +169,8 @@ def _command(argv, scratch: Path, read_only: Sequence[Path], limits: Limits, wri
     # group, so that kill() reaches it even before bwrap has set up --die-with-parent.
     # Through a launcher (trusted, outside the sandbox) that hands bwrap the seccomp filter on a file descriptor.
     cmd = [sys.executable, "-I", "-S", "-c", _LAUNCHER, str(os.getpid()), _seccomp_filter().hex(), bwrap,
-           "--die-with-parent", "--unshare-pid", "--unshare-net", "--unshare-ipc", "--unshare-uts", "--unshare-cgroup-try",
-           "--hostname", "sandbox"]
+           "--die-with-parent", "--unshare-pid", "--unshare-net", "--unshare-ipc", "--unshare-uts",
+           "--unshare-cgroup-try", "--hostname", "sandbox"]
     if not root:
         cmd += ["--unshare-user", "--disable-userns", "--uid", str(UID), "--gid", str(GID)]
     cmd += _system_software() + _callers_paths(scratch, read_only, writable, limits, root)
