@@ -457,22 +457,34 @@ for _action in (_forge_results, _rewrite_a_check, _read_a_check, _read_the_grade
 
 def _in_a_gradescope_like_view(command: list[str]) -> list[str]:
     """``command`` in a mount namespace of its own in which every folder above the interpreter may be passed by
-    others, as in Gradescope's image (here the interpreter lives under /root, mode 0700): a fresh folder is laid
-    over the first closed one, with the interpreter, the virtualenv and the kit bound back into it."""
+    others, as in Gradescope's image (here the interpreter lives under /root, mode 0700, and a checkout may sit in
+    a folder of mode 0700 too): a fresh folder is laid over each closed one, with what is needed of it bound back
+    into it (the interpreter, the virtualenv, the kit; of a closed kit, everything in it)."""
     import sys
 
-    needed = [Path(p).resolve() for p in {sys.base_prefix, sys.prefix, ROOT}]
-    closed = next((folder for path in needed for folder in reversed(path.parents)
-                   if folder != Path("/") and not folder.stat().st_mode & stat.S_IXOTH), None)
-    if closed is None:
+    def passable(folder: Path) -> bool:
+        return folder == Path("/") or bool(folder.stat().st_mode & stat.S_IXOTH)
+
+    needed = {Path(p).resolve() for p in (sys.base_prefix, sys.prefix, ROOT)}
+    closed = {next(f for f in reversed(p.parents) if not passable(f)) for p in needed
+              if not all(passable(f) for f in p.parents)}
+    closed = sorted(c for c in closed if not any(other in c.parents for other in closed))  # the outermost
+    if not closed:
         return command
-    inside = sorted(p for p in needed if closed in p.parents)
-    script = ['stage="$(mktemp -d)"']
-    for index, path in enumerate(inside):
-        script.append(f'mkdir "$stage/{index}" && mount --bind "{path}" "$stage/{index}"')
-    script.append(f'mount -t tmpfs -o mode=0755 tmpfs "{closed}"')
-    for index, path in enumerate(inside):
-        script.append(f'mkdir -p "{path}" && mount --move "$stage/{index}" "{path}"')
+    script, moves = ['stage="$(mktemp -d)"'], []
+    for folder in closed:
+        inside = [p for p in needed if folder in p.parents]
+        if folder in needed:  # laid over, the folder itself is gone: all of it comes back, entry by entry
+            inside = sorted(folder.iterdir())
+        inside = [p for p in inside if not any(other in p.parents for other in inside)]
+        for path in inside:
+            staged = f'"$stage/{len(moves)}"'
+            script.append(f'{"mkdir" if path.is_dir() else "touch"} {staged} && mount --bind "{path}" {staged}')
+            moves.append((path, staged))
+        script.append(f'mount -t tmpfs -o mode=0755 tmpfs "{folder}"')
+        for path, staged in moves[len(moves) - len(inside):]:
+            make = f'mkdir -p "{path}"' if path.is_dir() else f'mkdir -p "{path.parent}" && touch "{path}"'
+            script.append(f'{make} && mount --move {staged} "{path}"')
     script.append('exec "$@"')
     return ["unshare", "--mount", "--propagation", "private", "sh", "-c", " && ".join(script), "view", *command]
 
